@@ -102,9 +102,9 @@ class _Tables:
         self.grouser = cfg.wheel.has_grousers and d.enabled and d.kg_prime > 0
         if self.grouser:
             ng = cfg.wheel.grouser_count
-            self.npsi = 256
+            self.npsi = 128
             self.psi_period = 2 * math.pi / ng
-            self.nzg = 401
+            self.nzg = 201
             self.dzg = z_top / (self.nzg - 1)
             zg = np.linspace(0.0, z_top, self.nzg)
             zg[0] = 1e-12
@@ -126,9 +126,10 @@ class VirtualTestbed:
     >>> tb.set_slip(0.5)               # operating point changes are tracked
     """
 
-    def __init__(self, cfg: TestbedConfig, seed: int | None = 0):
+    def __init__(self, cfg: TestbedConfig, seed: int | None = 0, effects=()):
         validate(cfg)
         self.cfg = cfg
+        self.effects = list(effects)     # undeclared physics, see terra_ros.core.effects
         self.dt = 1.0 / cfg.run.sample_rate_Hz
         self.n = 0                       # samples produced so far
         self.t = 0.0
@@ -139,6 +140,7 @@ class VirtualTestbed:
         self.load = cfg.rig.normal_load_N
         self.omega = model.oscillation_frequency(cfg, self.slip)
         self.phase_time = 0.0            # integral of omega dt for the smooth wheel
+        self.terrain_x = 0.0             # distance travelled over the terrain [m]
         self.rng = np.random.default_rng(seed)
         self._sensor_state = None
         self._build_tables()
@@ -189,6 +191,20 @@ class VirtualTestbed:
         else:
             arg = self.phase_time + omega * dt * k + phi0
         sin_arg = np.sin(arg).tolist()
+        t_half = (self.n + k) * dt
+        x_half = self.terrain_x + self.carriage_speed * dt * k
+        ang_half = self.wheel_angle + ww * dt * k
+        scale = np.ones_like(k); extra = np.zeros_like(k); zoff = np.zeros_like(k)
+        fric = []
+        for e in self.effects:
+            scale = scale * e.stress_scale(t_half, x_half, ang_half)
+            extra = extra + e.extra_pressure_Pa(t_half, x_half, ang_half)
+            zoff = zoff + e.sinkage_offset_m(t_half, x_half, ang_half)
+            if getattr(e, "guide_friction", None) is not None:
+                fric.append(e.guide_friction)
+        has_fx = bool(self.effects)
+        scale_l, extra_l, zoff_l = scale.tolist(), extra.tolist(), zoff.tolist()
+        fric_fn = fric[0] if fric else None
         if tb.grouser:
             psi = np.mod(self.wheel_angle + ww * dt * k, tb.psi_period) / tb.psi_period * tb.npsi
             psi_i = np.minimum(psi.astype(int), tb.npsi - 1)
@@ -222,6 +238,15 @@ class VirtualTestbed:
             return i, fr, a
 
         def accel(zz, vv, h):
+            if has_fx:
+                ze = zz + zoff_l[h]
+                i, fr, a = amp_at(ze, h)
+                fz = scale_l[h] * (f0z[i] + fr * (f0z[i + 1] - f0z[i])) + (
+                    a * sin_arg[h] + extra_l[h]) * (gz[i] + fr * (gz[i + 1] - gz[i]))
+                f = W - fz - C * vv
+                if fric_fn is not None:
+                    f -= fric_fn(vv, f)
+                return f / M
             i, fr, a = amp_at(zz, h)
             fz = f0z[i] + fr * (f0z[i + 1] - f0z[i]) + a * sin_arg[h] * (gz[i] + fr * (gz[i + 1] - gz[i]))
             return (W - fz - C * vv) / M
@@ -230,7 +255,7 @@ class VirtualTestbed:
         try:
             for s in range(n):
                 h = 2 * s
-                i, fr, a = amp_at(z, h)
+                i, fr, a = amp_at(z + zoff_l[h] if has_fx else z, h)
                 out_z[s] = z; out_v[s] = v; out_amp[s] = a; out_idx[s] = i; out_fr[s] = fr
                 # classical RK4 on (z, v)
                 k1v = accel(z, v, h); k1z = v
@@ -248,10 +273,11 @@ class VirtualTestbed:
         def lerp(tab):
             arr = np.asarray(tab)
             return arr[idx] + fr * (arr[idx + 1] - arr[idx])
-        dp = out_amp * np.asarray(sin_arg[0:2 * n:2])
-        fz = lerp(tb.f0z) + dp * lerp(tb.gz)
-        fx = lerp(tb.f0x) + dp * lerp(tb.gx)
-        tq = lerp(tb.t0) + dp * lerp(tb.gt)
+        dp = out_amp * np.asarray(sin_arg[0:2 * n:2]) + extra[0:2 * n:2]
+        sc = scale[0:2 * n:2]
+        fz = sc * lerp(tb.f0z) + dp * lerp(tb.gz)
+        fx = sc * lerp(tb.f0x) + dp * lerp(tb.gx)
+        tq = sc * lerp(tb.t0) + dp * lerp(tb.gt)
         t = (self.n + np.arange(n)) * dt
         angle = self.wheel_angle + ww * dt * np.arange(n)
         block = SampleBlock(
@@ -266,6 +292,7 @@ class VirtualTestbed:
         self.n += n
         self.t = self.n * dt
         self.wheel_angle += ww * dt * n
+        self.terrain_x += self.carriage_speed * dt * n
         self.phase_time += omega * dt * n
         if cfg.sensor.enabled:
             block = self._apply_sensor(block)
@@ -311,11 +338,15 @@ def butterworth(cfg: TestbedConfig):
     return signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (cfg.run.sample_rate_Hz / 2))
 
 
-def simulate(cfg: TestbedConfig, duration_s: float | None = None, seed: int | None = 0) -> SampleBlock:
-    """Run the testbed for ``duration_s`` (default ``run.duration_s``) and return all samples."""
+def simulate(cfg: TestbedConfig, duration_s: float | None = None, seed: int | None = 0,
+             effects=()) -> SampleBlock:
+    """Run the testbed for ``duration_s`` (default ``run.duration_s``) and return all samples.
+
+    ``effects`` are optional undeclared physics (:mod:`terra_ros.core.effects`).
+    """
     dur = cfg.run.duration_s if duration_s is None else duration_s
     n = int(round(dur * cfg.run.sample_rate_Hz))
-    tb = VirtualTestbed(cfg, seed=seed)
+    tb = VirtualTestbed(cfg, seed=seed, effects=effects)
     return tb.advance(n)
 
 

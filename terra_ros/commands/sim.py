@@ -1,0 +1,89 @@
+"""`terra-ros sim`: run the virtual testbed and summarise it (mean and RMS per channel)."""
+from __future__ import annotations
+
+import json
+import time
+
+from ..core.config import load_config
+from ..core.testbed import CHANNELS, VirtualTestbed, summarize
+
+
+def add_parser(sub):
+    p = sub.add_parser("sim", help="simulate the single-wheel testbed")
+    p.add_argument("--config", required=True, help="preset YAML (see config/)")
+    p.add_argument("--load", type=float, help="normal load W [N]")
+    p.add_argument("--slip", type=float, help="slip ratio i in [0, 1)")
+    p.add_argument("--eta", type=float, help="rear sinkage ratio eta")
+    p.add_argument("--duration", type=float, help="simulated time [s] (default: preset)")
+    p.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
+                   help="RMS/mean window [s] (default: second half of the run)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--sensor", action="store_true", help="enable the sensor model (noise + 5 Hz filter)")
+    p.add_argument("--model", choices=("thesis", "augmented"), default="thesis",
+                   help="thesis model (default) or the model augmented with the effect found "
+                        "in the published data (see README, 'Closing the loop on published data')")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="PNG", help="draw the four time series to a PNG file")
+    return p
+
+
+def build_testbed(args):
+    cfg = load_config(args.config).with_overrides(load_N=args.load, slip=args.slip, eta=args.eta,
+                                                  duration_s=args.duration)
+    if args.sensor:
+        from dataclasses import replace
+        cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
+    effects = ()
+    if args.model == "augmented":
+        from ..core.augmented import augmented_effects
+        effects = augmented_effects(cfg)
+    return cfg, VirtualTestbed(cfg, seed=args.seed, effects=effects)
+
+
+def run(args) -> int:
+    cfg, tb = build_testbed(args)
+    n = int(round(cfg.run.duration_s * cfg.run.sample_rate_Hz))
+    t0 = time.perf_counter()
+    block = tb.advance(n)
+    wall = time.perf_counter() - t0
+    summary = summarize(block, tuple(args.window) if args.window else None)
+    summary["realtime_factor"] = cfg.run.duration_s / wall if wall > 0 else float("inf")
+    if args.plot:
+        plot_block(block, args.plot, title=f"{cfg.name}: W={cfg.rig.normal_load_N:g} N, "
+                   f"i={cfg.run.slip:g}, eta={cfg.contact.eta:g}, model={args.model}")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{cfg.name}: W = {cfg.rig.normal_load_N:g} N, slip = {cfg.run.slip:g}, "
+              f"eta = {cfg.contact.eta:g}, {cfg.run.duration_s:g} s at {cfg.run.sample_rate_Hz:g} Hz, "
+              f"model = {args.model}")
+        t0w, t1w = summary["window_s"]
+        print(f"window {t0w:.2f}-{t1w:.2f} s        mean          RMS (mean-adjusted)")
+        units = {"sinkage_m": (1e3, "mm"), "drawbar_pull_N": (1, "N"),
+                 "normal_force_N": (1, "N"), "torque_Nm": (1, "N m")}
+        for ch in CHANNELS:
+            f, u = units[ch]
+            print(f"  {ch:<16} {summary['mean'][ch] * f:12.4f} {summary['rms'][ch] * f:12.4f}  {u}")
+        print(f"real-time factor: {summary['realtime_factor']:.0f}x")
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0
+
+
+def plot_block(block, path, title=""):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    spec = [("sinkage_m", 1e3, "sinkage [mm]"), ("drawbar_pull_N", 1, "drawbar pull [N]"),
+            ("normal_force_N", 1, "normal force [N]"), ("torque_Nm", 1, "torque [N m]")]
+    for ax, (ch, f, label) in zip(axes, spec):
+        ax.plot(block.t_s, getattr(block, ch) * f, lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
