@@ -272,6 +272,10 @@ def contract_config_dict(cfg: TestbedConfig, declare_dynamic: bool = True) -> di
         "soil_prior": dataclasses.asdict(cfg.soil),
         "contact": dataclasses.asdict(cfg.contact),
         "dynamic": dyn,
+        # how the published samples were processed (an experimenter knows this)
+        "sensor": {"filtered": bool(cfg.sensor.enabled and cfg.sensor.filter_enabled),
+                   "filter_cutoff_Hz": cfg.sensor.filter_cutoff_Hz,
+                   "filter_order": cfg.sensor.filter_order},
     }
 
 
@@ -297,6 +301,14 @@ def config_from_contract_yaml(text: str) -> TestbedConfig:
         for key in keys:
             if key not in data[section]:
                 raise ConfigError(f"/testbed/config: missing required key '{section}.{key}'")
+    data = dict(data)
+    sensor = data.get("sensor")
+    if isinstance(sensor, Mapping) and "filtered" in sensor:
+        sensor = dict(sensor)
+        filtered = bool(sensor.pop("filtered"))
+        sensor.setdefault("enabled", filtered)
+        sensor.setdefault("filter_enabled", filtered)
+        data["sensor"] = sensor
     return config_from_dict(data, name="testbed_config")
 
 
