@@ -177,7 +177,9 @@ def _coerce_value(key: str, default: Any, value: Any) -> Any:
             raise ConfigError(f"{key}: expected an integer, got {value!r}")
         return int(value)
     if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, bool):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not isinstance(value, (int, float)):
             try:
                 value = float(value)
             except (TypeError, ValueError):
@@ -347,9 +349,11 @@ def validate(cfg: TestbedConfig) -> None:
     _require(s.kc_prime >= 0, "soil.kc_prime", "must be >= 0", s.kc_prime)
     _require(s.c_Pa * s.kc_prime + s.gamma_N_per_m3 * w.width_m * s.kphi_prime > 0,
              "soil.kphi_prime", "and kc_prime give no soil stiffness", s.kphi_prime)
+    _require(0 < g.initial_sinkage_m < w.radius_m, "rig.initial_sinkage_m",
+             "must be in (0, radius)", g.initial_sinkage_m)
     _require(c.eta > 0, "contact.eta", "must be > 0", c.eta)
     _require(c.eta * g.initial_sinkage_m < w.radius_m, "contact.eta",
-             "times the initial sinkage reaches beyond the wheel radius", c.eta)
+             "times rig.initial_sinkage_m reaches beyond wheel.radius_m", c.eta)
     _require(c.b0 > 0 and c.b0 + c.b1 * max(r.slip, 0.0) < 1.0, "contact.b0",
              "and b1 must put the peak-stress angle inside the contact (0 < b0 + b1*i < 1)", c.b0)
     _require(d.ka_prime >= 0, "dynamic.ka_prime", "must be >= 0", d.ka_prime)
@@ -362,8 +366,6 @@ def validate(cfg: TestbedConfig) -> None:
     _require(g.normal_load_N > 0, "rig.normal_load_N", "must be > 0", g.normal_load_N)
     _require(g.moving_mass_kg > 0, "rig.moving_mass_kg", "must be > 0", g.moving_mass_kg)
     _require(g.damping_Ns_per_m >= 0, "rig.damping_Ns_per_m", "must be >= 0", g.damping_Ns_per_m)
-    _require(0 < g.initial_sinkage_m < w.radius_m, "rig.initial_sinkage_m",
-             "must be in (0, radius)", g.initial_sinkage_m)
     _require(0.0 <= r.slip < 1.0, "run.slip", "must be in [0, 1)", r.slip)
     _require(r.wheel_speed_rad_s > 0, "run.wheel_speed_rad_s", "must be > 0", r.wheel_speed_rad_s)
     _require(r.sample_rate_Hz > 0, "run.sample_rate_Hz", "must be > 0", r.sample_rate_Hz)
