@@ -1,0 +1,824 @@
+"""Online estimation of the soil and the dynamic pressure term (pure core, no ROS imports).
+
+An unscented Kalman filter (filterpy's :class:`UnscentedKalmanFilter`) over the dynamic
+pressure-sinkage model of Irani (2011).  The measured forces are (Eqs. 4.9-4.11 with the
+dynamic term of Eq. 4.17, split as in :func:`terra_ros.core.model.force_parts`)::
+
+    F(z) = F0(z; k'phi, phi, K) + dp(t) * G(z; k'phi, phi, K),    dp = A sin(theta)
+
+State (6)::
+
+    x = [ln k'phi, phi [deg], ln K, p1, p2, k]
+
+``(p1, p2) = A (sin theta, cos theta)`` is an in-phase/quadrature pair that turns by
+``k * ds`` between updates.  ``s`` is the coordinate the ripple is tied to:
+
+* smooth wheel: the distance travelled over the terrain X = int V dt, so k is a wavenumber
+  [rad/m] and omega = k V (ERRATA 4: the thesis' Eq. 4.22 is ~36.7 (1 - i), ripples at a
+  fixed spacing in the terrain);
+* grouser wheel: the wheel angle, so k is the number of ripples per wheel revolution
+  (truth n_g, Eq. 5.2 with ERRATA 1) and omega = k omega_w.
+
+Measured sinkage z is an input of h(x) (it is measured); the measurements are drawbar pull,
+normal force and torque.  Slip is derived from joint velocity and carriage speed (Eq. 3.17).
+
+Data processing.  When ``/testbed/config`` says ``sensor.filtered`` the published samples
+passed the thesis' Butterworth low-pass (Eq. 2.4, ERRATA 3).  The filter is linear, so for
+small sinkage oscillations Butter(F0(z)) ~= F0(Butter(z)) (z is filtered too), and the
+ripple part becomes G(z) Im(H(omega) A e^{i theta}): h(x) applies the filter's complex
+frequency response H at each sigma point's omega.  The 1 kHz samples are averaged over
+blocks (``update_rate_Hz``), whose boxcar response sinc(omega T/2) is applied the same way.
+
+Speed.  The contact geometry (quadrature nodes, the Wong-Reece stress shape, the shear
+displacement j) depends on z and slip only, so it is computed once per update; the soil
+enters per sigma point through k'phi (linear), tan(phi) and exp(-j/K): h is one small
+NumPy expression over all sigma points (``_BatchUKF`` primes filterpy's per-point hx loop
+from one batch call, and vectorises the process and cross-covariance loops).
+
+Observability.  At one slip, drawbar pull and torque see phi and K only through the
+product tan(phi) (1 - exp(-j/K)) averaged over the contact: the pair is nearly degenerate
+(:func:`observability`).  Until the slip has varied by ``excitation_slip_span`` the filter
+holds phi as a *consider* parameter (Schmidt-Kalman): its mean and variance stay at the
+prior while its uncertainty is carried into every other state's covariance.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, NamedTuple
+
+import numpy as np
+import yaml
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy import signal
+
+from . import model
+from .config import ConfigError, TestbedConfig
+
+#: units of the published estimates (every value has a 1-sigma std in the same unit)
+ESTIMATE_UNITS = {
+    "kphi_prime": "1",
+    "phi_deg": "deg",
+    "K_m": "m",
+    "amplitude_Pa": "Pa",
+    "omega_rad_s": "rad/s",
+    "phase_rad": "rad",
+    "wavenumber": "rad/m (smooth) or 1/rev (grousers)",
+    "slip": "1",
+}
+ESTIMATE_NAMES = tuple(ESTIMATE_UNITS)
+CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
+MEAS_CHANNELS = ("drawbar_pull_N", "normal_force_N", "torque_Nm")
+
+# state indices
+I_KPHI, I_PHI, I_K, I_P1, I_P2, I_WN = range(6)
+DIM_X = 6
+
+
+# ---------------------------------------------------------------------------------------
+# parameters
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Tuning of the estimator (``config/estimator.yaml``); SI units, stds are 1 sigma."""
+
+    update_rate_Hz: float = 50.0           # filter updates (samples are block-averaged)
+    # priors around the declared soil_prior / declared dynamic model
+    kphi_prior_rel_std: float = 0.5        # std of ln k'phi
+    phi_prior_std_deg: float = 5.0
+    K_prior_rel_std: float = 0.6           # std of ln K
+    amplitude_prior_Pa: float = 0.0        # 0: from the declared dynamic model (Eq. 4.21/5.8)
+    amplitude_prior_rel_std: float = 1.0   # std of each of p1, p2 relative to the prior A
+    amplitude_floor_Pa: float = 100.0      # minimum prior std of p1, p2
+    wavenumber_prior_rel_std: float = 0.05
+    # process noise (random walks), per sqrt(second)
+    q_kphi_rel: float = 0.003
+    q_phi_deg: float = 0.02
+    q_K_rel: float = 0.005
+    q_amplitude_rel: float = 0.03          # on p1, p2 relative to the prior A
+    q_wavenumber_rel: float = 0.001
+    # measurement noise: white sensor noise per sample at the declared rate ...
+    drawbar_pull_noise_N: float = 0.2
+    normal_force_noise_N: float = 0.5
+    torque_noise_Nm: float = 0.02
+    # ... plus a model-error floor per filter update
+    drawbar_pull_floor_N: float = 0.02
+    normal_force_floor_N: float = 0.05
+    torque_floor_Nm: float = 0.002
+    adaptive_noise: bool = True            # scale R by the running NIS when it exceeds 1
+    nis_time_constant_s: float = 2.0
+    # observability handling
+    hold_unobservable: bool = True         # hold phi (consider parameter) until slip varies
+    excitation_slip_span: float = 0.15
+    slip_change_threshold: float = 0.03    # re-open omega/A when slip moves this much
+    # robustness / health
+    reset_jump_s: float = 1.0              # a backwards stamp jump beyond this resets
+    silence_s: float = 2.0                 # no samples for this long -> WARN "no data"
+    rejected_warn_window_s: float = 5.0
+    nis_warn: float = 25.0                 # running NIS per channel above this -> WARN
+    # sigma points (Van der Merwe)
+    alpha: float = 0.5
+    beta: float = 2.0
+    kappa: float = 0.0
+    quadrature_nodes: int = 12
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> "EstimatorParams":
+        if data is None:
+            return cls()
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"estimator parameters: expected a mapping, got {type(data).__name__}")
+        if "estimator" in data and isinstance(data["estimator"], Mapping):
+            data = data["estimator"]
+        known = {f.name: f for f in fields(cls)}
+        default = cls()
+        kwargs = {}
+        for key, value in data.items():
+            if key not in known:
+                raise ConfigError(f"estimator.{key}: unknown parameter")
+            d = getattr(default, key)
+            if isinstance(d, bool):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"estimator.{key}: expected true/false, got {value!r}")
+            elif isinstance(d, int):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+                    raise ConfigError(f"estimator.{key}: expected an integer, got {value!r}")
+                value = int(value)
+            else:
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ConfigError(f"estimator.{key}: expected a number, got {value!r}")
+                value = float(value)
+            kwargs[key] = value
+        p = cls(**kwargs)
+        p.validate()
+        return p
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "EstimatorParams":
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"estimator parameter file not found: {p}")
+        try:
+            data = yaml.safe_load(p.read_text())
+        except yaml.YAMLError as exc:
+            first = str(exc).splitlines()[0] if str(exc) else "syntax error"
+            raise ConfigError(f"{p}: malformed YAML ({first})") from None
+        return cls.from_dict(data)
+
+    def validate(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"estimator.{f.name} must be finite (got {v!r})")
+        positive = ("update_rate_Hz", "kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std",
+                    "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
+                    "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
+                    "excitation_slip_span", "slip_change_threshold", "rejected_warn_window_s")
+        for key in positive:
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
+        nonneg = ("amplitude_prior_Pa", "q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel",
+                  "q_wavenumber_rel", "drawbar_pull_noise_N", "normal_force_noise_N",
+                  "torque_noise_Nm", "beta")
+        for key in nonneg:
+            if not getattr(self, key) >= 0:
+                raise ConfigError(f"estimator.{key} must be >= 0 (got {getattr(self, key)!r})")
+        for key in ("drawbar_pull_floor_N", "normal_force_floor_N", "torque_floor_Nm"):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
+        if not 0 < self.alpha <= 1:
+            raise ConfigError(f"estimator.alpha must be in (0, 1] (got {self.alpha!r})")
+        if not 2 <= self.quadrature_nodes <= 64:
+            raise ConfigError(f"estimator.quadrature_nodes must be in [2, 64] "
+                              f"(got {self.quadrature_nodes!r})")
+        if self.phi_prior_std_deg >= 30:
+            raise ConfigError("estimator.phi_prior_std_deg must be < 30")
+
+
+# ---------------------------------------------------------------------------------------
+# data types
+# ---------------------------------------------------------------------------------------
+class Sample(NamedTuple):
+    """One testbed sample (CONTRACT.md signs and units)."""
+
+    t_s: float
+    sinkage_m: float
+    drawbar_pull_N: float
+    normal_force_N: float
+    torque_Nm: float
+    wheel_angle_rad: float
+    wheel_speed_rad_s: float
+    carriage_speed_m_s: float
+
+
+class UpdateResult(NamedTuple):
+    accepted: bool
+    reason: str | None = None
+    reset: bool = False
+    new_estimate: bool = False
+
+
+@dataclass
+class Estimate:
+    """Published estimate: ``values[name] = (value, std)``, predictions/residuals per channel."""
+
+    t_s: float
+    values: dict[str, tuple[float, float]]
+    predicted: dict[str, float]
+    residual: dict[str, float]
+    held: tuple[str, ...] = ()
+    nis: float = float("nan")
+
+    def to_dict(self) -> dict:
+        return {"t_s": self.t_s,
+                "estimates": {k: {"value": v, "std": s} for k, (v, s) in self.values.items()},
+                "predicted": dict(self.predicted), "residual": dict(self.residual),
+                "held": list(self.held), "nis": self.nis}
+
+
+# ---------------------------------------------------------------------------------------
+# the measurement model, vectorised over sigma points
+# ---------------------------------------------------------------------------------------
+class _Geometry:
+    """Soil-independent contact geometry at one sinkage and slip (Eqs. 3.14-3.16, 3.19, 4.2)."""
+
+    __slots__ = ("s", "c", "wt", "shape", "j")
+
+    def __init__(self, z: float, slip: float, cfg: TestbedConfig, n_nodes: int):
+        w, ct, soil = cfg.wheel, cfg.contact, cfg.soil
+        r, b = w.radius_m, w.width_m
+        tf = float(model.entry_angle(z, r))
+        tr = float(model.exit_angle(z, r, ct.eta))
+        tm = float(model.peak_stress_angle(tf, slip, ct.b0, ct.b1))
+        x, wq = _gauss_legendre(n_nodes)
+        th = np.concatenate([tr + (tm - tr) * x, tm + (tf - tm) * x])
+        self.wt = np.concatenate([(tm - tr) * wq, (tf - tm) * wq])
+        th_eq = model.equivalent_angle(th, tf, tr, tm)
+        base = np.maximum(np.cos(th_eq) - math.cos(tf), 0.0)
+        # sigma(theta) = keq * shape(theta)   (Eq. 4.2; keq = c k'c + gamma b k'phi)
+        self.shape = (r / b) ** soil.n * np.power(base, soil.n)
+        self.j = model.shear_displacement(th, tf, slip, r)
+        self.s = np.sin(th)
+        self.c = np.cos(th)
+
+
+_GL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _gauss_legendre(n: int):
+    if n not in _GL:
+        x, w = np.polynomial.legendre.leggauss(n)
+        _GL[n] = (0.5 * (x + 1.0), 0.5 * w)
+    return _GL[n]
+
+
+def batch_force_parts(geo: _Geometry, cfg: TestbedConfig, kphi, tanphi, K):
+    """F0 and G (Eqs. 4.9-4.11) for arrays of soil parameters at one geometry.
+
+    Returns six arrays (F0x, F0z, T0, Gx, Gz, GT), one entry per soil parameter set.
+    """
+    w, soil = cfg.wheel, cfg.soil
+    r, b = w.radius_m, w.width_m
+    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * b * np.asarray(kphi)[:, None]
+    sigma = keq * geo.shape[None, :]
+    mob = 1.0 - np.exp(-geo.j[None, :] / np.asarray(K)[:, None])
+    dtau = np.asarray(tanphi)[:, None] * mob
+    tau = soil.c_Pa * mob + sigma * dtau
+    wt, s, c = geo.wt, geo.s, geo.c
+    rb = r * b
+    f0x = rb * ((tau * c - sigma * s) @ wt)
+    f0z = rb * ((tau * s + sigma * c) @ wt)
+    t0 = rb * r * (tau @ wt)
+    gx = rb * ((dtau * c) @ wt - s @ wt)
+    gz = rb * ((dtau * s) @ wt + c @ wt)
+    gt = rb * r * (dtau @ wt)
+    return f0x, f0z, t0, gx, gz, gt
+
+
+class _Processing:
+    """Complex frequency response of the data processing: Butterworth (if declared) x boxcar."""
+
+    def __init__(self, cfg: TestbedConfig, block_n: int):
+        self.fs = cfg.run.sample_rate_Hz
+        self.block_n = block_n
+        sn = cfg.sensor
+        self.filtered = bool(sn.enabled and sn.filter_enabled)
+        if self.filtered:
+            b, a = signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (self.fs / 2))
+            self.b = np.asarray(b)[::-1].copy()   # coefficients of z^-k, k = 0..n (ascending)
+            self.a = np.asarray(a)[::-1].copy()
+
+    def response(self, omega):
+        """H(omega) of filter then block mean (mean stamped at the block centre)."""
+        omega = np.asarray(omega, float)
+        x = omega / self.fs                          # rad per sample
+        n = self.block_n
+        half = 0.5 * n * x
+        with np.errstate(invalid="ignore", divide="ignore"):
+            box = np.where(np.abs(half) > 1e-9, np.sin(half) / (n * np.sin(0.5 * x) + 1e-300), 1.0)
+        if not self.filtered:
+            return box.astype(complex)
+        zinv = np.exp(-1j * x)
+        # B(z^-1) / A(z^-1) with coefficients in ascending powers of z^-1
+        num = np.polyval(self.b, zinv)
+        den = np.polyval(self.a, zinv)
+        return box * num / den
+
+
+class _BatchUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the per-sigma-point Python loops vectorised.
+
+    ``fx_batch(sigmas, dt, **kw)`` and ``hx_batch(sigmas, **kw)`` evaluate all sigma points
+    at once; filterpy's own ``update`` still drives the step: ``hx`` handed to it returns
+    the rows of one batch evaluation in order.
+    """
+
+    def __init__(self, *a, fx_batch, hx_batch, **kw):
+        super().__init__(*a, **kw)
+        self.fx_batch = fx_batch
+        self.hx_batch = hx_batch
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.fx_batch(sigmas, dt, **fx_args)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        dx = sigmas_f - x
+        dz = sigmas_h - z
+        return (dx * self.Wc[:, None]).T @ dz
+
+    def update_batch(self, z, R, **hx_args):
+        rows = self.hx_batch(self.sigmas_f, **hx_args)
+        it = iter(rows)
+        super().update(z, R=R, hx=lambda s, **_: next(it))
+        return rows
+
+
+# ---------------------------------------------------------------------------------------
+# the estimator
+# ---------------------------------------------------------------------------------------
+class OnlineEstimator:
+    """Streaming UKF over the dynamic model; feed it samples with :meth:`update`."""
+
+    def __init__(self, declared_cfg: TestbedConfig, params: EstimatorParams | None = None):
+        self.params = params if params is not None else EstimatorParams()
+        self.params.validate()
+        self._cfg = declared_cfg
+        self._last_sample_wall: float | None = None
+        self.rejected: dict[str, int] = {}
+        self._last_reject_wall = -math.inf
+        self._last_reject_reason: str | None = None
+        self.resets = 0
+        self.filter_error: str | None = None
+        self._configure(declared_cfg)
+        self.reset()
+
+    # -- configuration -----------------------------------------------------------------
+    def _configure(self, cfg: TestbedConfig) -> None:
+        self._cfg = cfg
+        self.grouser = cfg.wheel.has_grousers
+        fs = cfg.run.sample_rate_Hz
+        self.block_n = max(1, int(round(fs / self.params.update_rate_Hz)))
+        self._proc = _Processing(cfg, self.block_n)
+        p = self.params
+        dt_u = self.block_n / fs
+        # R per update: white noise averaged over the update interval (PSD matched, the
+        # low-pass keeps the band of interest) plus a model floor
+        scale = 1.0 / self.block_n
+        self._R0 = np.diag([p.drawbar_pull_noise_N ** 2 * scale + p.drawbar_pull_floor_N ** 2,
+                            p.normal_force_noise_N ** 2 * scale + p.normal_force_floor_N ** 2,
+                            p.torque_noise_Nm ** 2 * scale + p.torque_floor_Nm ** 2])
+        self._dt_nominal = dt_u
+
+    def _prior_oscillation(self, slip: float) -> tuple[float, float]:
+        """(A, k) priors from the declared dynamic model at the declared sinkage."""
+        cfg = self._cfg
+        try:
+            from .testbed import static_sinkage
+            z0 = static_sinkage(cfg, slip=slip)
+        except Exception:
+            z0 = 0.01
+        d = cfg.dynamic
+        A = self.params.amplitude_prior_Pa
+        if A <= 0:
+            on = replace(cfg, dynamic=replace(d, enabled=True))
+            A = float(np.mean(model.dynamic_amplitude(z0, np.linspace(0, 2 * np.pi, 64), on, slip)))
+        if self.grouser:
+            k = float(cfg.wheel.grouser_count)
+        else:
+            ww, r = cfg.run.wheel_speed_rad_s, cfg.wheel.radius_m
+            V = max((1.0 - slip) * ww * r, 1e-6)
+            k = float(model.smooth_wheel_frequency(slip, d, ww, r)) / V
+            if not k > 0:
+                k = d.ripple_wavenumber_rad_per_m
+        return max(A, 1.0), k
+
+    def set_declared(self, cfg: TestbedConfig) -> None:
+        """A new ``/testbed/config`` (e.g. another load): keep the soil, re-open the ripple."""
+        wheel_changed = (cfg.wheel != self._cfg.wheel)
+        rate_changed = cfg.run.sample_rate_Hz != self._cfg.run.sample_rate_Hz
+        self._configure(cfg)
+        if wheel_changed or self.ukf is None:
+            self.reset()
+            return
+        if rate_changed:
+            self._flush_acc()
+        self._reopen_oscillation(full_wavenumber=False)
+
+    @property
+    def declared(self) -> TestbedConfig:
+        return self._cfg
+
+    def reset(self) -> None:
+        """Forget all data (counters of rejected samples are kept)."""
+        p = self.params
+        cfg = self._cfg
+        slip0 = cfg.run.slip
+        A0, k0 = self._prior_oscillation(slip0)
+        self._A_scale = A0
+        self._k_prior = k0
+        soil = cfg.soil
+        x0 = np.array([math.log(max(soil.kphi_prime, 1e-3)), soil.phi_deg, math.log(soil.K_m),
+                       0.0, 0.0, k0])
+        sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
+        P0 = np.diag([p.kphi_prior_rel_std ** 2, p.phi_prior_std_deg ** 2, p.K_prior_rel_std ** 2,
+                      sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2])
+        points = MerweScaledSigmaPoints(DIM_X, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
+        ukf = _BatchUKF(DIM_X, 3, self._dt_nominal, hx=None, fx=None, points=points,
+                        fx_batch=self._fx_batch, hx_batch=self._hx_batch)
+        ukf.x = x0
+        ukf.P = P0
+        ukf.R = self._R0.copy()
+        self.ukf = ukf
+        self._x_prior0 = x0.copy()
+        self._P_prior0 = P0.copy()
+        self._last_t: float | None = None
+        self._last_v = 0.0
+        self._X = 0.0                     # terrain distance since the (re)start [m]
+        self._acc = [0.0] * 9
+        self._acc_n = 0
+        self._prev_block: tuple[float, float] | None = None   # (t, s) of the previous update
+        self._slip_ref: float | None = None
+        self._slip_min = math.inf
+        self._slip_max = -math.inf
+        self._nis_avg = 1.0
+        self._r_scale = 1.0
+        self._last_nis = float("nan")
+        self._updates = 0
+        self._last_block: dict | None = None
+        self._estimate_cache: Estimate | None = None
+        self.filter_error = None
+
+    # -- per-sample path ----------------------------------------------------------------
+    def update(self, s: Sample) -> UpdateResult:
+        return self._ingest(*s)
+
+    def _reject(self, why: str, key: str) -> UpdateResult:
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+        self._last_reject_wall = time.monotonic()
+        self._last_reject_reason = why
+        return UpdateResult(False, why, False, False)
+
+    def _ingest(self, t, z, dp, fz, tq, ang, ww, v) -> UpdateResult:
+        # finite check (NaN fails every comparison; inf fails the bound)
+        for val in (t, z, dp, fz, tq, ang, ww, v):
+            if not (-1e300 < val < 1e300):
+                return self._reject("non-finite value in sample", "non-finite")
+        reset = False
+        last = self._last_t
+        if last is not None:
+            if t <= last:
+                if last - t > self.params.reset_jump_s:
+                    self.reset()
+                    self.resets += 1
+                    reset = True
+                    last = None
+                else:
+                    return self._reject(f"out of order (stamp {t:.6f} s <= last {last:.6f} s)",
+                                        "out of order")
+        r = self._cfg.wheel.radius_m
+        if not ww * r > 1e-9:
+            return self._reject("wheel not turning: slip undefined (Eq. 3.17)", "wheel stopped")
+        if not 0.0 < z < 0.999 * r / max(self._cfg.contact.eta, 1.0):
+            return self._reject(f"sinkage {z:.4g} m outside the model's domain", "sinkage domain")
+        self._last_sample_wall = time.monotonic()
+        if last is not None:
+            gap = t - last
+            if gap > self.params.reset_jump_s:
+                # data gap: close the block, the ripple phase is lost -> re-open it
+                self._flush_acc()
+                self._X += v * gap
+                self._reopen_oscillation(full_wavenumber=False, phase_only=True)
+            else:
+                self._X += 0.5 * (v + self._last_v) * gap
+        self._last_t = t
+        self._last_v = v
+        a = self._acc
+        a[0] += t; a[1] += z; a[2] += dp; a[3] += fz; a[4] += tq
+        a[5] += ang; a[6] += ww; a[7] += v; a[8] += self._X
+        self._acc_n += 1
+        if self._acc_n >= self.block_n:
+            new = self._process_block()
+            return UpdateResult(True, None, reset, new)
+        return UpdateResult(True, None, reset, False)
+
+    def _flush_acc(self) -> None:
+        self._acc = [0.0] * 9
+        self._acc_n = 0
+
+    # -- filter step ----------------------------------------------------------------------
+    def _process_block(self) -> bool:
+        n = self._acc_n
+        a = [v / n for v in self._acc]
+        self._flush_acc()
+        t, z, dp, fz, tq, ang, ww, v, X = a
+        r = self._cfg.wheel.radius_m
+        slip = (ww * r - v) / (ww * r)
+        if not -0.5 < slip < 0.999:
+            self.rejected["slip range"] = self.rejected.get("slip range", 0) + 1
+            return False
+        s = ang if self.grouser else X
+        rate = ww if self.grouser else v        # ds/dt
+        self._slip_min = min(self._slip_min, slip)
+        self._slip_max = max(self._slip_max, slip)
+        if self._slip_ref is None:
+            self._slip_ref = slip
+        elif abs(slip - self._slip_ref) > self.params.slip_change_threshold:
+            self._slip_ref = slip
+            self._reopen_oscillation(full_wavenumber=True)
+        ukf = self.ukf
+        geo = _Geometry(z, slip, self._cfg, self.params.quadrature_nodes)
+        try:
+            if self._prev_block is not None:
+                dt = max(t - self._prev_block[0], 1e-6)
+                ds = s - self._prev_block[1]
+                ukf.Q = self._Q(dt)
+                ukf.predict(dt=dt, ds=ds)
+            else:
+                ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
+                ukf.x_prior = ukf.x.copy()
+                ukf.P_prior = ukf.P.copy()
+            x_pr, P_pr = ukf.x.copy(), ukf.P.copy()
+            meas = np.array([dp, fz, tq])
+            R = self._R0 * self._r_scale
+            ukf.update_batch(meas, R, geo=geo, rate=rate)
+            nis = float(ukf.y @ ukf.SI @ ukf.y)
+            if self.params.hold_unobservable and self._slip_max - self._slip_min < self.params.excitation_slip_span:
+                # Schmidt-Kalman consider update: phi keeps its prior mean and variance;
+                # the cross-covariances of the standard update are already the Schmidt ones.
+                ukf.x[I_PHI] = x_pr[I_PHI]
+                ukf.P[I_PHI, I_PHI] = P_pr[I_PHI, I_PHI]
+            if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
+                raise np.linalg.LinAlgError("non-finite state or covariance")
+            ukf.P = 0.5 * (ukf.P + ukf.P.T)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+            self.filter_error = f"filter reset after numerical failure ({exc})"
+            self.resets += 1
+            keep = self.rejected
+            self.reset()
+            self.rejected = keep
+            self.filter_error = f"filter reset after numerical failure ({exc})"
+            return False
+        # running NIS (per channel) and adaptive measurement-noise scale
+        self._last_nis = nis
+        alpha = min(1.0, self._dt_nominal / self.params.nis_time_constant_s)
+        self._nis_avg += alpha * (nis / 3.0 - self._nis_avg)
+        if self.params.adaptive_noise:
+            self._r_scale = max(1.0, min(1e4, self._r_scale * (1.0 + alpha * (self._nis_avg - 1.0))))
+            if self._nis_avg < 1.0:
+                self._r_scale = max(1.0, self._r_scale * (1.0 - alpha * 0.5))
+        self._prev_block = (t, s)
+        self._updates += 1
+        self._last_block = {"t": t, "z": z, "slip": slip, "s": s, "rate": rate, "ww": ww,
+                            "meas": (dp, fz, tq), "geo": geo}
+        self._estimate_cache = None
+        return True
+
+    def _Q(self, dt: float) -> np.ndarray:
+        p = self.params
+        qa = p.q_amplitude_rel * self._A_scale
+        return np.diag([p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
+                        (p.q_wavenumber_rel * self._k_prior) ** 2]) * dt
+
+    def _reopen_oscillation(self, full_wavenumber: bool, phase_only: bool = False) -> None:
+        """Operating point changed (slip, load, gap): widen the ripple states' covariance."""
+        ukf = self.ukf
+        if ukf is None:
+            return
+        p = self.params
+        slip = self._slip_ref if self._slip_ref is not None else self._cfg.run.slip
+        A0, k0 = self._prior_oscillation(slip)
+        self._A_scale = A0
+        sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
+        P = ukf.P.copy()
+        idx = [I_P1, I_P2] + ([I_WN] if full_wavenumber else [])
+        if phase_only:
+            amp = math.hypot(ukf.x[I_P1], ukf.x[I_P2])
+            sA = max(sA * 0.5, amp)
+        for i in idx:
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+        P[I_P1, I_P1] = P[I_P2, I_P2] = sA ** 2
+        if full_wavenumber:
+            if not self.grouser:
+                # keep the estimated wavenumber relative to the declared slip law
+                ukf.x[I_WN] *= k0 / self._k_prior if self._k_prior > 0 else 1.0
+            self._k_prior = k0
+            P[I_WN, I_WN] = (p.wavenumber_prior_rel_std * k0) ** 2
+        if not phase_only:
+            ukf.x[I_P1] *= 0.5
+            ukf.x[I_P2] *= 0.5
+        ukf.P = P
+        self._estimate_cache = None
+
+    # -- model functions (batched over sigma points) -------------------------------------------
+    @staticmethod
+    def _fx_batch(sig, dt, ds=0.0):
+        out = sig.copy()
+        d = sig[:, I_WN] * ds
+        c, s = np.cos(d), np.sin(d)
+        p1, p2 = sig[:, I_P1], sig[:, I_P2]
+        out[:, I_P1] = p1 * c + p2 * s
+        out[:, I_P2] = p2 * c - p1 * s
+        return out
+
+    def _hx_batch(self, sig, geo, rate):
+        kphi = np.exp(sig[:, I_KPHI])
+        tanphi = np.tan(np.radians(np.clip(sig[:, I_PHI], 1.0, 60.0)))
+        K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
+        f0x, f0z, t0, gx, gz, gt = batch_force_parts(geo, self._cfg, kphi, tanphi, K)
+        H = self._proc.response(sig[:, I_WN] * rate)
+        dpf = (H * (sig[:, I_P2] + 1j * sig[:, I_P1])).imag
+        return np.column_stack([f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt])
+
+    # -- outputs ------------------------------------------------------------------------------
+    def held(self) -> tuple[str, ...]:
+        if self.params.hold_unobservable and self._slip_max - self._slip_min < self.params.excitation_slip_span:
+            return ("phi_deg",)
+        return ()
+
+    def estimate(self) -> Estimate | None:
+        if self._last_block is None:
+            return None
+        if self._estimate_cache is not None:
+            return self._estimate_cache
+        x, P = self.ukf.x, self.ukf.P
+        b = self._last_block
+        sd = np.sqrt(np.maximum(np.diag(P), 0.0))
+        vals: dict[str, tuple[float, float]] = {}
+        kphi = math.exp(x[I_KPHI]); K = math.exp(x[I_K])
+        vals["kphi_prime"] = (kphi, kphi * sd[I_KPHI])
+        vals["phi_deg"] = (float(x[I_PHI]), float(sd[I_PHI]))
+        vals["K_m"] = (K, K * sd[I_K])
+        p1, p2 = float(x[I_P1]), float(x[I_P2])
+        A = math.hypot(p1, p2)
+        Pp = P[np.ix_([I_P1, I_P2], [I_P1, I_P2])]
+        if A > 0:
+            g = np.array([p1, p2]) / A
+            sA = math.sqrt(max(float(g @ Pp @ g), 0.0))
+        else:
+            sA = math.sqrt(max(np.trace(Pp) / 2, 0.0))
+        vals["amplitude_Pa"] = (A, sA)
+        rate = b["rate"]
+        vals["omega_rad_s"] = (float(x[I_WN] * rate), float(sd[I_WN] * abs(rate)))
+        # phase Phi: theta = k s + Phi (grouser: s = wheel angle; smooth: s = X from the start)
+        th = math.atan2(p1, p2)
+        sref = b["s"]
+        phase = th - x[I_WN] * sref
+        phase = (phase + math.pi) % (2 * math.pi) - math.pi
+        idx = [I_P1, I_P2, I_WN]
+        A2 = max(A * A, 1e-300)
+        g = np.array([p2 / A2, -p1 / A2, -sref])
+        sph = math.sqrt(max(float(g @ P[np.ix_(idx, idx)] @ g), 0.0))
+        vals["phase_rad"] = (float(phase), min(sph, math.pi / math.sqrt(3)))
+        vals["wavenumber"] = (float(x[I_WN]), float(sd[I_WN]))
+        vals["slip"] = (float(b["slip"]), 0.0)
+        # predictions at the posterior mean
+        h = self._hx_batch(x[None, :], b["geo"], rate)[0]
+        meas = b["meas"]
+        pred = {"sinkage_m": float(b["z"])}
+        pred.update({ch: float(h[i]) for i, ch in enumerate(MEAS_CHANNELS)})
+        res = {"sinkage_m": 0.0}
+        res.update({ch: float(meas[i] - h[i]) for i, ch in enumerate(MEAS_CHANNELS)})
+        est = Estimate(float(b["t"]), vals, pred, res, self.held(), self._last_nis)
+        self._estimate_cache = est
+        return est
+
+    def health(self, now: float | None = None) -> tuple[str, str]:
+        """('OK'|'WARN'|'ERROR', reason).  ``now``: time.monotonic() seconds (default: now)."""
+        now = time.monotonic() if now is None else now
+        p = self.params
+        if self.filter_error and self._updates == 0:
+            return "ERROR", self.filter_error
+        if self._last_sample_wall is None:
+            return "WARN", "no data yet"
+        silent = now - self._last_sample_wall
+        if silent > p.silence_s:
+            return "WARN", f"no data for {silent:.1f} s"
+        if self._updates == 0:
+            return "WARN", "collecting first samples"
+        P = self.ukf.P
+        if not np.all(np.isfinite(P)):
+            return "ERROR", "covariance is not finite"
+        if now - self._last_reject_wall < p.rejected_warn_window_s:
+            counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected.items()))
+            return "WARN", f"rejected samples ({counts}); last: {self._last_reject_reason}"
+        if self._nis_avg > p.nis_warn:
+            return "WARN", f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+        held = self.held()
+        note = ""
+        if held:
+            note = (f"; {', '.join(held)} held at prior (phi and K not separable at a fixed slip,"
+                    f" slip span {self._slip_max - self._slip_min:.2f} < {p.excitation_slip_span:g})")
+        return "OK", f"tracking ({self._updates} updates){note}"
+
+
+# ---------------------------------------------------------------------------------------
+# offline: whole arrays (SampleBlock, BagData, or a mapping of arrays)
+# ---------------------------------------------------------------------------------------
+_FIELDS = Sample._fields
+
+
+def _get(arrays, name):
+    if isinstance(arrays, Mapping):
+        return np.asarray(arrays[name], float)
+    return np.asarray(getattr(arrays, name), float)
+
+
+def estimate_arrays(declared_cfg: TestbedConfig, arrays_like, params: EstimatorParams | None = None,
+                    progress: Callable[[int, int], None] | None = None,
+                    history_rate_Hz: float = 10.0):
+    """Run the same :class:`OnlineEstimator` over whole arrays.
+
+    Returns ``(final Estimate or None, history list of Estimate)``; the history holds one
+    estimate per 1/``history_rate_Hz`` of data.  ``progress(done, total)`` is called now
+    and then.
+    """
+    est = OnlineEstimator(declared_cfg, params)
+    cols = [_get(arrays_like, f).tolist() for f in _FIELDS]
+    n = len(cols[0])
+    history: list[Estimate] = []
+    next_t = -math.inf
+    step = 1.0 / history_rate_Hz
+    ingest = est._ingest
+    chunk = max(1, n // 100)
+    for i in range(n):
+        r = ingest(cols[0][i], cols[1][i], cols[2][i], cols[3][i], cols[4][i], cols[5][i],
+                   cols[6][i], cols[7][i])
+        if r.reset:
+            next_t = -math.inf
+        if r.new_estimate:
+            t = est._last_block["t"]
+            if t >= next_t:
+                history.append(est.estimate())
+                next_t = t + step
+        if progress is not None and (i % chunk == 0 or i == n - 1):
+            progress(i + 1, n)
+    return est.estimate(), history
+
+
+# ---------------------------------------------------------------------------------------
+# observability of the soil parameters at given slips
+# ---------------------------------------------------------------------------------------
+def observability(cfg: TestbedConfig, slips, params: EstimatorParams | None = None) -> dict:
+    """Fisher information of (ln k'phi, phi, ln K) from the mean forces at the given slips.
+
+    For each slip the static sinkage of the declared load is found, and the Jacobian of
+    (DP, Fz, T) and of the unit-pressure gains w.r.t. the soil parameters is taken by
+    central differences, weighted by the filter's per-update noise.  Returns the condition
+    number of the (scaled) information matrix and the phi-K posterior correlation from it.
+    """
+    from .testbed import static_sinkage
+
+    p = params or EstimatorParams()
+    soil = cfg.soil
+    x0 = np.array([math.log(soil.kphi_prime), soil.phi_deg, math.log(soil.K_m)])
+    steps = np.array([0.01, 0.05, 0.01])
+    sig = np.array([p.drawbar_pull_floor_N, p.normal_force_floor_N, p.torque_floor_Nm])
+    info = np.zeros((3, 3))
+    for slip in np.atleast_1d(slips):
+        z = static_sinkage(cfg, slip=float(slip))
+        geo = _Geometry(z, float(slip), cfg, p.quadrature_nodes)
+        J = np.zeros((6, 3))
+        for k in range(3):
+            xs = np.array([x0, x0])
+            xs[0, k] += steps[k]
+            xs[1, k] -= steps[k]
+            out = np.array(batch_force_parts(geo, cfg, np.exp(xs[:, 0]), np.tan(np.radians(xs[:, 1])),
+                                             np.exp(xs[:, 2])))
+            J[:, k] = (out[:, 0] - out[:, 1]) / (2 * steps[k])
+        # mean forces weighted by the floor noise; gains weighted by a 500 Pa ripple
+        W = np.concatenate([1.0 / sig, 500.0 / sig])
+        Jw = J * W[:, None]
+        info += Jw.T @ Jw
+    d = np.sqrt(np.diag(info))
+    scaled = info / np.outer(d, d)
+    cov = np.linalg.pinv(info)
+    sd = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sd, sd)
+    return {"slips": [float(s) for s in np.atleast_1d(slips)],
+            "condition_number": float(np.linalg.cond(scaled)),
+            "corr_phi_K": float(corr[1, 2]),
+            "std_ln_kphi": float(sd[0]), "std_phi_deg": float(sd[1]), "std_ln_K": float(sd[2])}
