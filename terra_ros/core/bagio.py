@@ -1,0 +1,726 @@
+"""Contract bags: write and read rosbag2 MCAP directories (CONTRACT.md, "Bags").
+
+A contract bag is a rosbag2 directory (``metadata.yaml`` + one ``.mcap`` file, storage
+``mcap``, serialization ``cdr``, metadata version 9 as ROS 2 Jazzy writes it) with
+
+* the four measurement topics, one message each per testbed sample, identical header stamps:
+  ``/wheel/wrench`` (WrenchStamped: force.x = DP, force.z = Fz, torque.y = T),
+  ``/wheel/sinkage`` (PointStamped: point.z), ``/wheel/joint_states`` (JointState, joint
+  ``wheel``: position = wheel angle, velocity = omega_w) and ``/testbed/carriage``
+  (TwistStamped: twist.linear.x = V);
+* ``/testbed/config`` (std_msgs/String YAML, once at the start, offered transient-local);
+* optionally simulated ground truth under ``/sim/``: ``/sim/truth`` (String YAML, once) and
+  ``/sim/samples`` (std_msgs/Float64MultiArray, one message per block of samples, columns
+  named in ``layout.dim[1].label``).  Measurement consumers never read ``/sim/``.
+
+Writing builds the CDR bytes of all samples at once with numpy from templates serialised by
+rosbags (the offsets are found by serialising sentinel values, so the layout is rosbags'
+own), then hands them to :class:`rosbags.rosbag2.Writer` (zstd-compressed MCAP chunks).
+Reading takes the numpy fast path when every message of a topic has the same layout as the
+first one (checked byte by byte outside the numeric fields, and the first and last messages
+are compared with rosbags' deserialiser); otherwise it deserialises message by message.
+
+Every failure that a user can cause (missing path, no metadata.yaml, truncated or corrupt
+file, missing topic, wrong type, missing or malformed /testbed/config) raises
+:class:`BagError` with one line that names the problem.  No ROS imports here.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+import yaml
+
+from .config import ConfigError, TestbedConfig, config_from_contract_yaml
+
+# ---------------------------------------------------------------------------------------
+# contract names
+# ---------------------------------------------------------------------------------------
+WRENCH = "/wheel/wrench"
+SINKAGE = "/wheel/sinkage"
+JOINTS = "/wheel/joint_states"
+CARRIAGE = "/testbed/carriage"
+CONFIG = "/testbed/config"
+SIM_TRUTH = "/sim/truth"
+SIM_SAMPLES = "/sim/samples"
+
+MEASUREMENT_TOPICS: dict[str, str] = {
+    WRENCH: "geometry_msgs/msg/WrenchStamped",
+    SINKAGE: "geometry_msgs/msg/PointStamped",
+    JOINTS: "sensor_msgs/msg/JointState",
+    CARRIAGE: "geometry_msgs/msg/TwistStamped",
+}
+CONTRACT_TOPICS: dict[str, str] = {**MEASUREMENT_TOPICS, CONFIG: "std_msgs/msg/String"}
+SIM_TOPICS: dict[str, str] = {SIM_TRUTH: "std_msgs/msg/String",
+                              SIM_SAMPLES: "std_msgs/msg/Float64MultiArray"}
+WHEEL_FRAME = "wheel"
+TESTBED_FRAME = "testbed"
+WHEEL_JOINT = "wheel"
+
+MEASUREMENT_FIELDS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm",
+                      "wheel_angle_rad", "wheel_speed_rad_s", "carriage_speed_m_s")
+TRUTH_FIELDS = ("amplitude_Pa", "omega_rad_s", "phase_arg_rad", "slip", "normal_load_N")
+
+# QoS depth offered for the 1 kHz measurement streams (a bag records what was offered).
+MEASUREMENT_QOS_DEPTH = 100
+_INFINITE = (9223372036, 854775807)      # rmw's "infinite" duration as Jazzy records it
+
+
+class BagError(ConfigError):
+    """A bag is missing, unreadable or does not follow CONTRACT.md (one-line message).
+
+    A :class:`ValueError` (through :class:`ConfigError`), so ``terra-ros`` prints it as one
+    line and exits non-zero.
+    """
+
+
+# ---------------------------------------------------------------------------------------
+# rosbags typestore (lazy: importing this module stays cheap)
+# ---------------------------------------------------------------------------------------
+_TYPESTORE = None
+
+
+def typestore():
+    """The ROS 2 Jazzy typestore of rosbags (message classes, CDR (de)serialisation)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def _qos(durability: str, depth: int):
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+    inf = QosTime(*_INFINITE)
+    return Qos(history=QosHistory.KEEP_LAST, depth=depth, reliability=QosReliability.RELIABLE,
+               durability=getattr(QosDurability, durability.upper()), deadline=inf,
+               lifespan=inf, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=inf, avoid_ros_namespace_conventions=False)
+
+
+# ---------------------------------------------------------------------------------------
+# CDR templates: serialise sentinel values with rosbags, find where they landed
+# ---------------------------------------------------------------------------------------
+_SEC, _NSEC = 0x5A17C0DE, 0x3B9AC9FF - 12345       # distinctive stamp sentinels
+
+
+def _sentinel(k: int) -> float:
+    return 1.0e-300 * (1.0 + 0.0123456789 * (k + 1))
+
+
+@dataclass(frozen=True)
+class _Template:
+    data: bytes
+    sec: int
+    nsec: int
+    fields: dict           # name -> byte offset of a float64 in the message
+
+
+def _find(data: bytes, pattern: bytes, what: str) -> int:
+    pos = data.find(pattern)
+    if pos < 0 or data.find(pattern, pos + 1) >= 0:
+        raise AssertionError(f"CDR template: cannot locate {what} uniquely")
+    return pos
+
+
+def _make_template(msg, named: dict) -> _Template:
+    data = bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
+    sec = _find(data, struct.pack("<i", _SEC), "stamp.sec")
+    nsec = _find(data, struct.pack("<I", _NSEC), "stamp.nanosec")
+    offs = {name: _find(data, struct.pack("<d", val), name) for name, val in named.items()}
+    # zero the sentinels so unused fields read 0.0
+    buf = bytearray(data)
+    for o in list(offs.values()):
+        buf[o:o + 8] = b"\0" * 8
+    buf[sec:sec + 4] = b"\0" * 4
+    buf[nsec:nsec + 4] = b"\0" * 4
+    return _Template(bytes(buf), sec, nsec, offs)
+
+
+_TEMPLATES: dict[str, _Template] = {}
+
+
+def _templates() -> dict[str, _Template]:
+    if _TEMPLATES:
+        return _TEMPLATES
+    T = typestore().types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    V3 = T["geometry_msgs/msg/Vector3"]
+
+    def hdr(frame):
+        return Header(stamp=Time(sec=_SEC, nanosec=_NSEC), frame_id=frame)
+
+    s = [_sentinel(k) for k in range(8)]
+    wrench = T["geometry_msgs/msg/WrenchStamped"](
+        header=hdr(WHEEL_FRAME),
+        wrench=T["geometry_msgs/msg/Wrench"](force=V3(x=s[0], y=0.0, z=s[1]),
+                                             torque=V3(x=0.0, y=s[2], z=0.0)))
+    _TEMPLATES[WRENCH] = _make_template(wrench, {"drawbar_pull_N": s[0], "normal_force_N": s[1],
+                                                 "torque_Nm": s[2]})
+    point = T["geometry_msgs/msg/PointStamped"](
+        header=hdr(WHEEL_FRAME), point=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=s[3]))
+    _TEMPLATES[SINKAGE] = _make_template(point, {"sinkage_m": s[3]})
+    joints = T["sensor_msgs/msg/JointState"](
+        header=hdr(WHEEL_FRAME), name=[WHEEL_JOINT], position=np.array([s[4]]),
+        velocity=np.array([s[5]]), effort=np.array([], dtype=np.float64))
+    _TEMPLATES[JOINTS] = _make_template(joints, {"wheel_angle_rad": s[4],
+                                                 "wheel_speed_rad_s": s[5]})
+    twist = T["geometry_msgs/msg/TwistStamped"](
+        header=hdr(TESTBED_FRAME),
+        twist=T["geometry_msgs/msg/Twist"](linear=V3(x=s[6], y=0.0, z=0.0),
+                                           angular=V3(x=0.0, y=0.0, z=0.0)))
+    _TEMPLATES[CARRIAGE] = _make_template(twist, {"carriage_speed_m_s": s[6]})
+    return _TEMPLATES
+
+
+def _encode(tpl: _Template, sec: np.ndarray, nsec: np.ndarray, columns: Mapping) -> bytes:
+    """All n messages of one topic as one bytes object (n rows of len(tpl.data))."""
+    n, L = len(sec), len(tpl.data)
+    buf = np.empty((n, L), np.uint8)
+    buf[:] = np.frombuffer(tpl.data, np.uint8)
+    buf[:, tpl.sec:tpl.sec + 4] = np.ascontiguousarray(sec, "<i4").view(np.uint8).reshape(n, 4)
+    buf[:, tpl.nsec:tpl.nsec + 4] = np.ascontiguousarray(nsec, "<u4").view(np.uint8).reshape(n, 4)
+    for name, off in tpl.fields.items():
+        col = np.ascontiguousarray(columns[name], "<f8")
+        buf[:, off:off + 8] = col.view(np.uint8).reshape(n, 8)
+    return buf.tobytes()
+
+
+# ---------------------------------------------------------------------------------------
+# writing
+# ---------------------------------------------------------------------------------------
+def _plain(obj: Any) -> Any:
+    """Make numpy scalars/arrays, tuples and paths YAML-safe."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def dump_yaml(doc: Mapping) -> str:
+    return yaml.safe_dump(_plain(doc), sort_keys=False, default_flow_style=None, width=100)
+
+
+def _stamps(t_s: np.ndarray, start_ns: int) -> np.ndarray:
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.ndim != 1 or len(t) == 0:
+        raise BagError("write_bag: the sample block is empty")
+    if not np.all(np.isfinite(t)):
+        raise BagError("write_bag: t_s holds non-finite times")
+    ns = int(start_ns) + np.round(t * 1e9).astype(np.int64)
+    if np.any(ns < 0):
+        raise BagError("write_bag: stamps before the epoch (start_ns + t_s < 0)")
+    if len(ns) > 1 and np.any(np.diff(ns) <= 0):
+        raise BagError("write_bag: t_s must increase strictly (after rounding to ns)")
+    return ns
+
+
+def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
+              overwrite: bool = False, *, truth_samples: bool = True, truth_block: int = 100,
+              start_ns: int = 0, compress: bool = True,
+              compression_level: int | None = None) -> Path:
+    """Write a contract bag from a :class:`~terra_ros.core.testbed.SampleBlock`.
+
+    ``declared`` is the /testbed/config document (usually
+    ``config.contract_config_dict(cfg)``); ``truth`` (simulated bags only) goes to
+    /sim/truth, and with ``truth_samples`` the block's per-sample truth arrays go to
+    /sim/samples (``truth_block`` samples per message).  Header stamp of sample k:
+    ``start_ns + round(t_s[k] * 1e9)``; log time = header stamp.  The bag is written into a
+    temporary directory next to ``out_dir`` and moved into place at the end, so an existing
+    bag is only replaced (``overwrite=True``) once the new one is complete.  Chunks are
+    zstd-compressed (rosbags' default level unless ``compression_level``, e.g. 19 for
+    bundled bags).
+    """
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+    out = Path(out_dir)
+    if out.exists():
+        if not overwrite:
+            raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
+        if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
+            raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+    if not isinstance(declared, Mapping):
+        raise BagError("write_bag: declared must be the /testbed/config mapping")
+    ns = _stamps(block.t_s, start_ns)
+    n = len(ns)
+    cols = {}
+    for name in MEASUREMENT_FIELDS:
+        a = np.asarray(getattr(block, name), dtype=np.float64)
+        if a.shape != (n,):
+            raise BagError(f"write_bag: {name} has shape {a.shape}, expected ({n},)")
+        cols[name] = a
+    sec = ns // 1_000_000_000
+    nsec = ns % 1_000_000_000
+    if sec.max() > 2**31 - 1:
+        raise BagError("write_bag: stamps beyond 2038 do not fit builtin_interfaces/Time.sec")
+
+    tpls = _templates()
+    payload = {topic: _encode(tpl, sec, nsec, cols) for topic, tpl in tpls.items()}
+    sizes = {topic: len(tpl.data) for topic, tpl in tpls.items()}
+
+    ts = typestore()
+    String = ts.types["std_msgs/msg/String"]
+    config_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(declared)), "std_msgs/msg/String"))
+    truth_raw = None
+    if truth is not None:
+        truth_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(truth)), "std_msgs/msg/String"))
+    samples = []
+    if truth is not None and truth_samples and all(hasattr(block, f) for f in TRUTH_FIELDS):
+        samples = _truth_sample_messages(block, ns, truth_block)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = tmp_root / out.name
+    try:
+        writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        # a mapping, never null: rosbag2 (metadata version >= 6) reads custom_data as a map
+        writer.set_custom_data("terra_ros.contract", "CONTRACT.md measurement bag")
+        writer.open()
+        try:
+            if compress and compression_level is not None and hasattr(writer.storage, "compressor"):
+                from functools import partial
+
+                from rosbags.rosbag2 import storage_mcap
+                writer.storage.compressor = partial(storage_mcap.zstd.compress,
+                                                    level=int(compression_level))
+            _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples)
+        except BaseException:
+            writer.abort()
+            raise
+        writer.close()
+        if out.exists():
+            backup = tmp_root / (out.name + ".old")
+            os.replace(out, backup)
+            os.replace(tmp, out)
+        else:
+            os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    return out
+
+
+def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples) -> None:
+    latched = [_qos("transient_local", 1)]
+    streamed = [_qos("volatile", MEASUREMENT_QOS_DEPTH)]
+    c_cfg = writer.add_connection(CONFIG, "std_msgs/msg/String", typestore=ts,
+                                  offered_qos_profiles=latched)
+    conns = {topic: writer.add_connection(topic, msgtype, typestore=ts,
+                                          offered_qos_profiles=streamed)
+             for topic, msgtype in MEASUREMENT_TOPICS.items()}
+    c_truth = c_samp = None
+    if truth_raw is not None:
+        c_truth = writer.add_connection(SIM_TRUTH, "std_msgs/msg/String", typestore=ts,
+                                        offered_qos_profiles=latched)
+    if samples:
+        c_samp = writer.add_connection(SIM_SAMPLES, "std_msgs/msg/Float64MultiArray",
+                                       typestore=ts, offered_qos_profiles=streamed)
+    t0 = int(ns[0])
+    writer.write(c_cfg, t0, config_raw)
+    if c_truth is not None:
+        writer.write(c_truth, t0, truth_raw)
+    order = [(conns[t], memoryview(payload[t]), sizes[t]) for t in MEASUREMENT_TOPICS]
+    write = writer.write
+    samp_at = {k: raw for k, raw in samples}
+    for k, stamp in enumerate(ns.tolist()):
+        if c_samp is not None and k in samp_at:
+            write(c_samp, stamp, samp_at[k])
+        for conn, mv, L in order:
+            write(conn, stamp, mv[k * L:(k + 1) * L])
+
+
+def _truth_sample_messages(block, ns: np.ndarray, per: int) -> list[tuple[int, bytes]]:
+    ts = typestore()
+    T = ts.types
+    Arr, Layout, Dim = (T["std_msgs/msg/Float64MultiArray"], T["std_msgs/msg/MultiArrayLayout"],
+                        T["std_msgs/msg/MultiArrayDimension"])
+    cols = ("offset_ns",) + TRUTH_FIELDS        # offset_ns: stamp - this message's log time
+    table = np.column_stack([np.zeros(len(ns))] + [np.asarray(getattr(block, f), np.float64)
+                                                   for f in TRUTH_FIELDS])
+    out = []
+    per = max(1, int(per))
+    for k0 in range(0, len(ns), per):
+        rows = table[k0:k0 + per].copy()
+        rows[:, 0] = ns[k0:k0 + per] - ns[k0]
+        m = Arr(layout=Layout(dim=[Dim(label="sample", size=len(rows), stride=rows.size),
+                                   Dim(label=",".join(cols), size=len(cols), stride=len(cols))],
+                              data_offset=0),
+                data=np.ascontiguousarray(rows).ravel())
+        out.append((k0, bytes(ts.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+    transient_local: bool
+
+
+@dataclass
+class BagData:
+    """Measurements of a contract bag, paired by identical header stamps."""
+
+    path: Path
+    config: TestbedConfig
+    config_yaml: str
+    truth: dict | None
+    stamp_ns: np.ndarray                 # int64 header stamps
+    t_s: np.ndarray                      # stamp_ns * 1e-9
+    sinkage_m: np.ndarray
+    drawbar_pull_N: np.ndarray
+    normal_force_N: np.ndarray
+    torque_Nm: np.ndarray
+    wheel_angle_rad: np.ndarray
+    wheel_speed_rad_s: np.ndarray
+    carriage_speed_m_s: np.ndarray
+    truth_samples: dict | None = None    # /sim/samples columns (tests only), aligned to t_s
+    diagnostics: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def sample_rate_Hz(self) -> float:
+        if len(self.stamp_ns) < 2:
+            return float("nan")
+        return 1e9 / float(np.median(np.diff(self.stamp_ns)))
+
+    def as_block(self, truth: bool = False):
+        """A :class:`SampleBlock`; truth fields are NaN unless ``truth`` and the bag has them."""
+        from .testbed import SampleBlock
+        n = len(self)
+        kw = {f: getattr(self, f) for f in MEASUREMENT_FIELDS}
+        for f in TRUTH_FIELDS:
+            src = self.truth_samples.get(f) if (truth and self.truth_samples) else None
+            kw[f] = np.asarray(src, float) if src is not None else np.full(n, np.nan)
+        return SampleBlock(t_s=self.t_s, **kw)
+
+
+def _check_path(path) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f"bag not found: {p}")
+    if not p.is_dir():
+        raise BagError(f"{p}: not a bag directory (expected a rosbag2 directory with metadata.yaml)")
+    if not (p / "metadata.yaml").is_file():
+        raise BagError(f"{p}: missing metadata.yaml (not a rosbag2 bag directory)")
+    return p
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0]
+
+
+def _open_reader(p: Path):
+    from rosbags.rosbag2 import Reader
+    try:
+        reader = Reader(p)
+        reader.open()
+    except Exception as exc:      # ReaderError, YAML/metadata errors, OSError
+        raise BagError(f"{p}: unreadable bag ({_one_line(exc)})") from None
+    return reader
+
+
+def bag_topics(path) -> list[TopicInfo]:
+    """Topics of a bag from its metadata (name, type, count, transient-local offered)."""
+    p = _check_path(path)
+    reader = _open_reader(p)
+    try:
+        out = []
+        for c in reader.connections:
+            qos = getattr(c.ext, "offered_qos_profiles", []) or []
+            tl = any(getattr(q.durability, "name", "") == "TRANSIENT_LOCAL" for q in qos)
+            out.append(TopicInfo(c.topic, c.msgtype, int(c.msgcount), tl))
+        return out
+    finally:
+        reader.close()
+
+
+def iter_bag_messages(path, topics=None) -> Iterator[tuple[str, str, int, bytes]]:
+    """Yield ``(topic, msgtype, log_time_ns, raw_cdr)`` of every message in log-time order."""
+    p = _check_path(path)
+    reader = _open_reader(p)
+    try:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        try:
+            for conn, stamp, raw in reader.messages(connections=conns):
+                yield conn.topic, conn.msgtype, int(stamp), bytes(raw)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{p}: corrupt or truncated bag ({_one_line(exc)})") from None
+    finally:
+        reader.close()
+
+
+def _align(pos: int, n: int) -> int:
+    rel = pos - 4
+    return pos + (-rel) % n
+
+
+def _layout(topic: str, raw: bytes) -> dict | None:
+    """Byte offsets of the contract fields in one little-endian CDR message, or None."""
+    if len(raw) < 16 or raw[0:2] != b"\x00\x01":
+        return None
+    u32 = lambda o: struct.unpack_from("<I", raw, o)[0]  # noqa: E731
+    flen = u32(12)
+    p = 16 + flen
+    doubles = []
+    if topic == JOINTS:
+        p = _align(p, 4)
+        nn = u32(p); p += 4
+        names = []
+        for _ in range(nn):
+            p = _align(p, 4)
+            ln = u32(p)
+            names.append(raw[p + 4:p + 4 + max(ln - 1, 0)].decode("utf-8", "replace"))
+            p += 4 + ln
+        seqs = []
+        for _ in range(3):
+            p = _align(p, 4)
+            cnt = u32(p); p += 4
+            if cnt:
+                p = _align(p, 8)
+            seqs.append((p, cnt))
+            doubles.append((p, cnt))
+            p += 8 * cnt
+        if p != len(raw):
+            return None
+        j = names.index(WHEEL_JOINT) if WHEEL_JOINT in names else 0
+        (pp, npos), (pv, nvel), _ = seqs
+        if npos <= j or nvel <= j:
+            return None
+        fields = {"wheel_angle_rad": pp + 8 * j, "wheel_speed_rad_s": pv + 8 * j}
+    else:
+        p = _align(p, 8)
+        cnt = {WRENCH: 6, SINKAGE: 3, CARRIAGE: 6}[topic]
+        doubles.append((p, cnt))
+        if p + 8 * cnt != len(raw):
+            return None
+        fields = {WRENCH: {"drawbar_pull_N": p, "normal_force_N": p + 16, "torque_Nm": p + 32},
+                  SINKAGE: {"sinkage_m": p + 16},
+                  CARRIAGE: {"carriage_speed_m_s": p}}[topic]
+    return {"fields": fields, "doubles": doubles, "length": len(raw)}
+
+
+def _values_slow(topic: str, msg) -> dict:
+    if topic == WRENCH:
+        w = msg.wrench
+        return {"drawbar_pull_N": w.force.x, "normal_force_N": w.force.z, "torque_Nm": w.torque.y}
+    if topic == SINKAGE:
+        return {"sinkage_m": msg.point.z}
+    if topic == CARRIAGE:
+        return {"carriage_speed_m_s": msg.twist.linear.x}
+    names = list(msg.name)
+    j = names.index(WHEEL_JOINT) if WHEEL_JOINT in names else 0
+    if len(msg.position) <= j or len(msg.velocity) <= j:
+        raise BagError(f"{JOINTS}: message without position/velocity of joint '{WHEEL_JOINT}'")
+    return {"wheel_angle_rad": float(msg.position[j]), "wheel_speed_rad_s": float(msg.velocity[j])}
+
+
+def _decode_topic(topic: str, msgtype: str, raws: list[bytes]) -> tuple[np.ndarray, dict]:
+    """(stamp_ns int64, {field: float64 array}) for all messages of a measurement topic."""
+    ts = typestore()
+    lay = _layout(topic, raws[0])
+    if lay is not None and all(len(r) == lay["length"] for r in raws):
+        L, n = lay["length"], len(raws)
+        arr = np.frombuffer(b"".join(raws), np.uint8).reshape(n, L)
+        mask = np.ones(L, bool)
+        mask[4:12] = False
+        for off, cnt in lay["doubles"]:
+            mask[off:off + 8 * cnt] = False
+        if np.array_equal(arr[:, mask], np.broadcast_to(arr[0, mask], (n, int(mask.sum())))):
+            sec = arr[:, 4:8].copy().view("<i4").ravel().astype(np.int64)
+            nsec = arr[:, 8:12].copy().view("<u4").ravel().astype(np.int64)
+            vals = {name: arr[:, o:o + 8].copy().view("<f8").ravel().astype(np.float64)
+                    for name, o in lay["fields"].items()}
+            ok = True
+            for k in {0, n - 1}:     # cross-check the offsets with rosbags' deserialiser
+                ref = _values_slow(topic, ts.deserialize_cdr(raws[k], msgtype))
+                ok &= all(np.array_equal(np.float64(ref[f]), vals[f][k], equal_nan=True)
+                          for f in ref)
+            if ok:
+                return sec * 1_000_000_000 + nsec, vals
+    stamps, rows = [], []
+    for raw in raws:
+        msg = ts.deserialize_cdr(raw, msgtype)
+        stamps.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
+        rows.append(_values_slow(topic, msg))
+    names = rows[0].keys()
+    return np.array(stamps, np.int64), {f: np.array([r[f] for r in rows], np.float64)
+                                        for f in names}
+
+
+def _read_string(raw: bytes, topic: str) -> str:
+    try:
+        return str(typestore().deserialize_cdr(raw, "std_msgs/msg/String").data)
+    except Exception as exc:
+        raise BagError(f"{topic}: undecodable std_msgs/String ({_one_line(exc)})") from None
+
+
+def read_bag(path, *, sim: bool = True) -> BagData:
+    """Read a contract bag (see the module docstring); raises :class:`BagError`.
+
+    Samples are paired by identical header stamps across the four measurement topics;
+    samples missing on some topic, duplicated or out-of-order stamps are reported in
+    ``.diagnostics`` (and dropped/sorted).  ``sim=False`` skips the /sim/ topics.
+    """
+    p = _check_path(path)
+    reader = _open_reader(p)
+    try:
+        by_topic = {}
+        for c in reader.connections:
+            by_topic.setdefault(c.topic, []).append(c)
+        for topic, want in CONTRACT_TOPICS.items():
+            if topic not in by_topic:
+                raise BagError(f"{p}: missing topic {topic} ({want})")
+            got = {c.msgtype for c in by_topic[topic]}
+            if got != {want}:
+                raise BagError(f"{p}: topic {topic} has type {', '.join(sorted(got))}, "
+                               f"the contract requires {want}")
+        wanted = list(CONTRACT_TOPICS) + ([SIM_TRUTH, SIM_SAMPLES] if sim else [])
+        conns = [c for t in wanted for c in by_topic.get(t, [])
+                 if t not in SIM_TOPICS or c.msgtype == SIM_TOPICS[t]]
+        raws: dict[str, list] = {t: [] for t in wanted}
+        sample_times: list[int] = []
+        try:
+            for conn, stamp, raw in reader.messages(connections=conns):
+                raws[conn.topic].append(raw)
+                if conn.topic == SIM_SAMPLES:
+                    sample_times.append(int(stamp))
+        except Exception as exc:
+            raise BagError(f"{p}: corrupt or truncated bag ({_one_line(exc)})") from None
+        for c in conns:
+            expected = sum(x.msgcount for x in by_topic[c.topic])
+            if expected and len(raws[c.topic]) < expected:
+                raise BagError(f"{p}: truncated bag ({c.topic}: {len(raws[c.topic])} of "
+                               f"{expected} messages in metadata.yaml)")
+    finally:
+        reader.close()
+
+    if not raws[CONFIG]:
+        raise BagError(f"{p}: no message on {CONFIG} (the declared configuration)")
+    config_yaml = _read_string(raws[CONFIG][0], CONFIG)
+    try:
+        config = config_from_contract_yaml(config_yaml)
+    except ConfigError as exc:
+        raise BagError(f"{p}: {_one_line(exc)}") from None
+    truth = None
+    if sim and raws.get(SIM_TRUTH):
+        try:
+            truth = yaml.safe_load(_read_string(raws[SIM_TRUTH][0], SIM_TRUTH))
+        except yaml.YAMLError:
+            truth = None
+
+    diagnostics: list[str] = []
+    per_topic = {}
+    for topic, msgtype in MEASUREMENT_TOPICS.items():
+        if not raws[topic]:
+            raise BagError(f"{p}: topic {topic} has no messages")
+        try:
+            stamps, vals = _decode_topic(topic, msgtype, raws[topic])
+        except BagError as exc:
+            raise BagError(f"{p}: {exc}") from None
+        except Exception as exc:
+            raise BagError(f"{p}: corrupt message on {topic} ({_one_line(exc)})") from None
+        if len(stamps) > 1 and np.any(np.diff(stamps) < 0):
+            diagnostics.append(f"{topic}: stamps out of order, sorted")
+            order = np.argsort(stamps, kind="stable")
+            stamps = stamps[order]
+            vals = {k: v[order] for k, v in vals.items()}
+        uniq, first = np.unique(stamps, return_index=True)
+        if len(uniq) < len(stamps):
+            diagnostics.append(f"{topic}: {len(stamps) - len(uniq)} duplicate stamps, kept the first")
+            stamps = uniq
+            vals = {k: v[first] for k, v in vals.items()}
+        per_topic[topic] = (stamps, vals)
+
+    common = per_topic[WRENCH][0]
+    for topic in MEASUREMENT_TOPICS:
+        common = np.intersect1d(common, per_topic[topic][0], assume_unique=True)
+    if len(common) == 0:
+        raise BagError(f"{p}: no sample has identical header stamps on all four measurement topics")
+    columns = {}
+    for topic, (stamps, vals) in per_topic.items():
+        if len(stamps) != len(common):
+            diagnostics.append(f"{topic}: {len(stamps) - len(common)} messages without a matching "
+                               "stamp on the other topics, dropped")
+            idx = np.searchsorted(stamps, common)
+            vals = {k: v[idx] for k, v in vals.items()}
+        columns.update(vals)
+    for name in MEASUREMENT_FIELDS:
+        bad = int(np.count_nonzero(~np.isfinite(columns[name])))
+        if bad:
+            diagnostics.append(f"{name}: {bad} non-finite values")
+
+    truth_samples = None
+    if sim and raws.get(SIM_SAMPLES):
+        truth_samples = _decode_truth_samples(raws[SIM_SAMPLES], sample_times, common)
+    return BagData(path=p, config=config, config_yaml=config_yaml, truth=truth,
+                   stamp_ns=common, t_s=common * 1e-9, truth_samples=truth_samples,
+                   diagnostics=diagnostics, **columns)
+
+
+def _decode_truth_samples(raws: list[bytes], times: list[int], common: np.ndarray) -> dict | None:
+    ts = typestore()
+    tables, names = [], None
+    try:
+        for raw, t0 in zip(raws, times):
+            m = ts.deserialize_cdr(raw, "std_msgs/msg/Float64MultiArray")
+            cols = m.layout.dim[1].label.split(",")
+            names = names or cols
+            if cols != names:
+                return None
+            rows = np.asarray(m.data, np.float64).reshape(-1, len(cols))
+            stamps = t0 + np.round(rows[:, cols.index("offset_ns")]).astype(np.int64)
+            tables.append((stamps, rows))
+    except Exception:
+        return None
+    st = np.concatenate([s for s, _ in tables])
+    table = np.concatenate([r for _, r in tables])
+    out = {c: table[:, i] for i, c in enumerate(names) if c != "offset_ns"}
+    idx = np.searchsorted(st, common)
+    idx = np.clip(idx, 0, len(st) - 1)
+    ok = st[idx] == common
+    return {c: np.where(ok, v[idx], np.nan) for c, v in out.items()}
+
+
+def read_metadata(path) -> dict:
+    """The parsed ``rosbag2_bagfile_information`` of a bag's metadata.yaml."""
+    p = _check_path(path)
+    try:
+        doc = yaml.safe_load((p / "metadata.yaml").read_text())
+        return doc["rosbag2_bagfile_information"]
+    except Exception as exc:
+        raise BagError(f"{p}: malformed metadata.yaml ({_one_line(exc)})") from None
+
+
+def bag_size_bytes(path) -> int:
+    return sum(f.stat().st_size for f in Path(path).iterdir() if f.is_file())
+
