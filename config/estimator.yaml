@@ -20,6 +20,11 @@ estimator:
   drawbar_pull_floor_N: 0.02
   normal_force_floor_N: 0.05
   torque_floor_Nm: 0.002
+  kphi_std_floor_rel: 0.005
+  phi_std_floor_deg: 0.2
+  K_std_floor_rel: 0.03
+  amplitude_std_floor_rel: 0.04
+  omega_std_floor_rel: 0.003
   adaptive_noise: true
   nis_time_constant_s: 2.0
   hold_unobservable: true

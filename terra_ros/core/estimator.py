@@ -55,7 +55,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy import signal
 
 from . import model
-from .config import ConfigError, TestbedConfig
+from .config import ConfigError, TestbedConfig, _coerce_value
 
 #: units of the published estimates (every value has a 1-sigma std in the same unit)
 ESTIMATE_UNITS = {
@@ -75,6 +75,7 @@ MEAS_CHANNELS = ("drawbar_pull_N", "normal_force_N", "torque_Nm")
 # state indices
 I_KPHI, I_PHI, I_K, I_P1, I_P2, I_WN = range(6)
 DIM_X = 6
+_HELD_STD = 1e-6    # std [deg] of a held phi inside the filter (the published std is the prior's)
 
 
 # ---------------------------------------------------------------------------------------
@@ -107,6 +108,12 @@ class EstimatorParams:
     drawbar_pull_floor_N: float = 0.02
     normal_force_floor_N: float = 0.05
     torque_floor_Nm: float = 0.002
+    # structural model error, added to the published stds (relative unless named _deg)
+    kphi_std_floor_rel: float = 0.005
+    phi_std_floor_deg: float = 0.2
+    K_std_floor_rel: float = 0.03
+    amplitude_std_floor_rel: float = 0.04
+    omega_std_floor_rel: float = 0.003
     adaptive_noise: bool = True            # scale R by the running NIS when it exceeds 1
     nis_time_constant_s: float = 2.0
     # observability handling
@@ -138,18 +145,7 @@ class EstimatorParams:
         for key, value in data.items():
             if key not in known:
                 raise ConfigError(f"estimator.{key}: unknown parameter")
-            d = getattr(default, key)
-            if isinstance(d, bool):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"estimator.{key}: expected true/false, got {value!r}")
-            elif isinstance(d, int):
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
-                    raise ConfigError(f"estimator.{key}: expected an integer, got {value!r}")
-                value = int(value)
-            else:
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ConfigError(f"estimator.{key}: expected a number, got {value!r}")
-                value = float(value)
+            value = _coerce_value(f"estimator.{key}", getattr(default, key), value)
             kwargs[key] = value
         p = cls(**kwargs)
         p.validate()
@@ -181,7 +177,8 @@ class EstimatorParams:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
         nonneg = ("amplitude_prior_Pa", "q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel",
                   "q_wavenumber_rel", "drawbar_pull_noise_N", "normal_force_noise_N",
-                  "torque_noise_Nm", "beta")
+                  "torque_noise_Nm", "beta", "kphi_std_floor_rel", "phi_std_floor_deg",
+                  "K_std_floor_rel", "amplitude_std_floor_rel", "omega_std_floor_rel")
         for key in nonneg:
             if not getattr(self, key) >= 0:
                 raise ConfigError(f"estimator.{key} must be >= 0 (got {getattr(self, key)!r})")
@@ -443,7 +440,9 @@ class OnlineEstimator:
         x0 = np.array([math.log(max(soil.kphi_prime, 1e-3)), soil.phi_deg, math.log(soil.K_m),
                        0.0, 0.0, k0])
         sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
-        P0 = np.diag([p.kphi_prior_rel_std ** 2, p.phi_prior_std_deg ** 2, p.K_prior_rel_std ** 2,
+        self._holding = bool(p.hold_unobservable)
+        phi_var = (_HELD_STD ** 2) if self._holding else p.phi_prior_std_deg ** 2
+        P0 = np.diag([p.kphi_prior_rel_std ** 2, phi_var, p.K_prior_rel_std ** 2,
                       sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2])
         points = MerweScaledSigmaPoints(DIM_X, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
         ukf = _BatchUKF(DIM_X, 3, self._dt_nominal, hx=None, fx=None, points=points,
@@ -543,6 +542,8 @@ class OnlineEstimator:
         rate = ww if self.grouser else v        # ds/dt
         self._slip_min = min(self._slip_min, slip)
         self._slip_max = max(self._slip_max, slip)
+        if self._holding and self._slip_max - self._slip_min >= self.params.excitation_slip_span:
+            self._release_phi()
         if self._slip_ref is None:
             self._slip_ref = slip
         elif abs(slip - self._slip_ref) > self.params.slip_change_threshold:
@@ -565,11 +566,6 @@ class OnlineEstimator:
             R = self._R0 * self._r_scale
             ukf.update_batch(meas, R, geo=geo, rate=rate)
             nis = float(ukf.y @ ukf.SI @ ukf.y)
-            if self.params.hold_unobservable and self._slip_max - self._slip_min < self.params.excitation_slip_span:
-                # Schmidt-Kalman consider update: phi keeps its prior mean and variance;
-                # the cross-covariances of the standard update are already the Schmidt ones.
-                ukf.x[I_PHI] = x_pr[I_PHI]
-                ukf.P[I_PHI, I_PHI] = P_pr[I_PHI, I_PHI]
             if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
@@ -599,7 +595,8 @@ class OnlineEstimator:
     def _Q(self, dt: float) -> np.ndarray:
         p = self.params
         qa = p.q_amplitude_rel * self._A_scale
-        return np.diag([p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
+        q_phi = 0.0 if self._holding else p.q_phi_deg
+        return np.diag([p.q_kphi_rel ** 2, q_phi ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
                         (p.q_wavenumber_rel * self._k_prior) ** 2]) * dt
 
     def _reopen_oscillation(self, full_wavenumber: bool, phase_only: bool = False) -> None:
@@ -655,9 +652,48 @@ class OnlineEstimator:
 
     # -- outputs ------------------------------------------------------------------------------
     def held(self) -> tuple[str, ...]:
-        if self.params.hold_unobservable and self._slip_max - self._slip_min < self.params.excitation_slip_span:
-            return ("phi_deg",)
-        return ()
+        return ("phi_deg",) if self._holding else ()
+
+    def _phi_sensitivity(self) -> np.ndarray:
+        """d(ln k'phi, ln K)/d phi along the ridge the data leaves open at a fixed slip.
+
+        With phi held, (ln k'phi, ln K) converge to the values that explain the forces at
+        the held phi; a different phi moves them by this slope (weighted least squares on
+        the Jacobian of h at the current estimate, the noise R as weights).
+        """
+        b = self._last_block
+        if b is None:
+            return np.zeros(2)
+        x = self.ukf.x
+        steps = np.array([1e-3, 1e-2, 1e-3])
+        pts = np.repeat(x[None, :], 6, axis=0)
+        for k, i in enumerate((I_KPHI, I_PHI, I_K)):
+            pts[2 * k, i] += steps[k]
+            pts[2 * k + 1, i] -= steps[k]
+        h = self._hx_batch(pts, b["geo"], b["rate"])
+        J = (h[0::2] - h[1::2]).T / (2 * steps)          # (3 channels, 3 params)
+        W = np.diag(1.0 / np.diag(self._R0))
+        Ja, Jc = J[:, [0, 2]], J[:, 1]
+        try:
+            return -np.linalg.solve(Ja.T @ W @ Ja, Ja.T @ W @ Jc)
+        except np.linalg.LinAlgError:
+            return np.zeros(2)
+
+    def _release_phi(self) -> None:
+        """Slip has varied: let phi be estimated, starting from the prior along the ridge."""
+        ukf = self.ukf
+        sl = self._phi_sensitivity()
+        var = self.params.phi_prior_std_deg ** 2
+        P = ukf.P.copy()
+        P[I_PHI, :] = 0.0
+        P[:, I_PHI] = 0.0
+        P[I_PHI, I_PHI] = var
+        a = [I_KPHI, I_K]
+        P[np.ix_(a, a)] += np.outer(sl, sl) * var
+        P[a, I_PHI] = P[I_PHI, a] = sl * var
+        ukf.P = 0.5 * (P + P.T)
+        self._holding = False
+        self._estimate_cache = None
 
     def estimate(self) -> Estimate | None:
         if self._last_block is None:
@@ -668,10 +704,18 @@ class OnlineEstimator:
         b = self._last_block
         sd = np.sqrt(np.maximum(np.diag(P), 0.0))
         vals: dict[str, tuple[float, float]] = {}
+        p = self.params
         kphi = math.exp(x[I_KPHI]); K = math.exp(x[I_K])
-        vals["kphi_prime"] = (kphi, kphi * sd[I_KPHI])
-        vals["phi_deg"] = (float(x[I_PHI]), float(sd[I_PHI]))
-        vals["K_m"] = (K, K * sd[I_K])
+        s_kphi, s_phi, s_K = sd[I_KPHI], sd[I_PHI], sd[I_K]
+        if self._holding:
+            # consider analysis: the held phi's prior uncertainty moves k'phi and K along the ridge
+            sl = self._phi_sensitivity()
+            s_phi = p.phi_prior_std_deg
+            s_kphi = math.hypot(s_kphi, sl[0] * s_phi)
+            s_K = math.hypot(s_K, sl[1] * s_phi)
+        vals["kphi_prime"] = (kphi, kphi * math.hypot(s_kphi, p.kphi_std_floor_rel))
+        vals["phi_deg"] = (float(x[I_PHI]), float(math.hypot(s_phi, p.phi_std_floor_deg)))
+        vals["K_m"] = (K, K * math.hypot(s_K, p.K_std_floor_rel))
         p1, p2 = float(x[I_P1]), float(x[I_P2])
         A = math.hypot(p1, p2)
         Pp = P[np.ix_([I_P1, I_P2], [I_P1, I_P2])]
@@ -680,9 +724,10 @@ class OnlineEstimator:
             sA = math.sqrt(max(float(g @ Pp @ g), 0.0))
         else:
             sA = math.sqrt(max(np.trace(Pp) / 2, 0.0))
-        vals["amplitude_Pa"] = (A, sA)
+        vals["amplitude_Pa"] = (A, math.hypot(sA, p.amplitude_std_floor_rel * A))
         rate = b["rate"]
-        vals["omega_rad_s"] = (float(x[I_WN] * rate), float(sd[I_WN] * abs(rate)))
+        om = float(x[I_WN] * rate)
+        vals["omega_rad_s"] = (om, math.hypot(float(sd[I_WN] * abs(rate)), p.omega_std_floor_rel * om))
         # phase Phi: theta = k s + Phi (grouser: s = wheel angle; smooth: s = X from the start)
         th = math.atan2(p1, p2)
         sref = b["s"]
