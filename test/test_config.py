@@ -10,7 +10,10 @@ from terra_ros.core.config import (ConfigError, config_from_contract_yaml, confi
                                    config_to_dict, contract_config_dict, load_config)
 
 REPO = Path(__file__).resolve().parents[1]
-PRESETS = sorted((REPO / "config").glob("*.yaml"))
+# testbed presets: the YAML files in config/ that describe a wheel (others are node params)
+PRESETS = sorted(p for p in (REPO / "config").glob("*.yaml")
+                 if isinstance(yaml.safe_load(p.read_text()), dict)
+                 and "wheel" in yaml.safe_load(p.read_text()))
 SMOOTH = REPO / "config" / "smooth_wheel.yaml"
 
 
@@ -24,8 +27,7 @@ def _write(tmp_path, data, name="cfg.yaml") -> Path:
     return p
 
 
-@pytest.mark.parametrize("path", [p for p in PRESETS if p.name != "estimator.yaml"],
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
 def test_presets_load_and_round_trip(path):
     cfg = load_config(path)
     raw = _preset_dict(path)
@@ -35,6 +37,11 @@ def test_presets_load_and_round_trip(path):
     assert cfg.contact.eta == raw["contact"]["eta"]
     assert cfg.rig.normal_load_N == raw["rig"]["normal_load_N"]
     assert config_from_dict(config_to_dict(cfg)) == cfg
+
+
+def test_the_thesis_presets_are_found():
+    names = {p.stem for p in PRESETS}
+    assert {"smooth_wheel", "grouser_16x10", "table61_16x23"} <= names
 
 
 def test_thesis_parameters_in_presets():

@@ -176,19 +176,30 @@ def force_parts(z, slip, wheel: WheelParams, soil: SoilParams, contact: ContactP
     tr = exit_angle(z, r, contact.eta)
     tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
     th, wt = _nodes(tf, tr, tm, n_nodes)
-    tfb, trb, tmb = tf[:, None], tr[:, None], tm[:, None]
-    sigma = normal_stress_static(th, tfb, trb, tmb, soil, wheel)
-    mob = shear_mobilisation(th, tfb, slip, r, soil.K_m)
+    tfb = tf[:, None]
+    s, c = np.sin(th), np.cos(th)
+    # Eq. 4.2 on the nodes.  Front nodes theta_m + x (theta_f - theta_m) give
+    # cos(theta) - cos(theta_f) directly; a rear node theta_r + x (theta_m - theta_r) has the
+    # equivalent angle theta* = theta_f - x (theta_f - theta_m) (ERRATA 2), the front node of
+    # 1 - x: Gauss-Legendre nodes are symmetric, so the rear stresses are the front ones
+    # reversed (the same values normal_stress_static gives, at half the cost).
+    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * b * soil.kphi_prime
+    base = np.maximum(c[:, n_nodes:] - np.cos(tfb), 0.0)
+    front = keq * (r / b) ** soil.n * (base if soil.n == 1.0 else np.power(base, soil.n))
+    sigma = np.concatenate([front[:, ::-1], front], axis=-1)
+    # Janosi-Hanamoto factor with j of Eq. 4.7 (sin theta reused)
+    j = r * (tfb - th - (1.0 - slip) * (np.sin(tfb) - s))
+    mob = 1.0 - np.exp(-j / soil.K_m)
     tanphi = math.tan(soil.phi_rad)
     tau = (soil.c_Pa + sigma * tanphi) * mob
-    s, c = np.sin(th), np.cos(th)
-    fz = r * b * np.sum(wt * (tau * s + sigma * c), axis=-1)
-    fx = r * b * np.sum(wt * (tau * c - sigma * s), axis=-1)
-    tq = r * r * b * np.sum(wt * tau, axis=-1)
-    dtau = tanphi * mob  # d tau / d sigma
-    gz = r * b * np.sum(wt * (dtau * s + c), axis=-1)
-    gx = r * b * np.sum(wt * (dtau * c - s), axis=-1)
-    gt = r * r * b * np.sum(wt * dtau, axis=-1)
+    wtau = wt * tau
+    fz = r * b * (np.einsum("ij,ij->i", wtau, s) + np.einsum("ij,ij->i", wt * sigma, c))
+    fx = r * b * (np.einsum("ij,ij->i", wtau, c) - np.einsum("ij,ij->i", wt * sigma, s))
+    tq = r * r * b * np.sum(wtau, axis=-1)
+    wdtau = wt * (tanphi * mob)  # d tau / d sigma
+    gz = r * b * (np.einsum("ij,ij->i", wdtau, s) + np.einsum("ij,ij->i", wt, c))
+    gx = r * b * (np.einsum("ij,ij->i", wdtau, c) - np.einsum("ij,ij->i", wt, s))
+    gt = r * r * b * np.sum(wdtau, axis=-1)
     return ForceParts(z, tf, tr, tm, fz, fx, tq, gz, gx, gt)
 
 
@@ -274,36 +285,51 @@ def grouser_angles(wheel_angle_rad, grouser_count):
     return np.angle(np.exp(1j * th))
 
 
+def grouser_passive_stress(z, theta_k, slip, wheel: WheelParams, soil: SoilParams,
+                           contact: ContactParams, n_arc: int = 8):
+    """Maximum passive stress sigma_p [Pa] of one grouser at rim angle theta_k (Eq. 5.4).
+
+    Taken at the grouser tip, a depth h_b below the rim.  The surcharge q is the mean static
+    normal stress over the arc l_qp (Eq. 5.6) on the grouser's passive side: the soil it
+    pushes as the rim sweeps from front to rear, i.e. [theta_k - l_qp/r, theta_k], clipped to
+    the contact.  Behind the contact (theta_k < theta_r) the arc is empty, sigma(theta_r) = 0,
+    and the value continues as the surcharge-free sigma_p: continuous in (z, theta_k), which
+    the testbed's tables rely on; callers pick the grousers in contact.  Broadcasts.
+    """
+    z, thk = np.broadcast_arrays(np.asarray(z, float), np.asarray(theta_k, float))
+    h, r = wheel.grouser_height_m, wheel.radius_m
+    tf = entry_angle(z, r)
+    tr = exit_angle(z, r, contact.eta)
+    tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
+    hi = np.clip(thk, tr, tf)
+    lo = np.maximum(hi - surcharge_length(h, soil.phi_rad) / r, tr)
+    x, w = _gauss_legendre(n_arc)
+    arc = lo[..., None] + (hi - lo)[..., None] * x                   # (..., n_arc)
+    sig = normal_stress_static(arc, tf[..., None], tr[..., None], tm[..., None], soil, wheel)
+    q = np.sum(sig * w, axis=-1)                                      # mean over the arc
+    return passive_stress(h, q, soil)
+
+
 def mean_passive_stress(z, wheel_angle_rad, slip, wheel: WheelParams, soil: SoilParams,
                         contact: ContactParams, n_arc: int = 8):
     """sigma_p bar: mean over the grousers in contact of their maximum passive stress [Pa].
 
-    For each grouser in contact (theta_r <= theta_k <= theta_f) the maximum passive stress is
-    taken at its tip, a depth h_b below the rim (Eq. 5.4).  The surcharge q is the mean static
-    normal stress over the arc l_qp (Eq. 5.6) on the grouser's passive side: the soil it
-    pushes as the rim sweeps from front to rear, i.e. [theta_k - l_qp/r, theta_k], clipped
-    to the contact.  Zero when no grouser is in contact.  Broadcasts z with wheel_angle.
+    Grousers in contact: theta_r <= theta_k <= theta_f (positions from
+    :func:`grouser_angles`); each contributes :func:`grouser_passive_stress` (Eqs. 5.4-5.6).
+    Zero when no grouser is in contact.  Broadcasts z with wheel_angle.
     """
     z, ang = np.broadcast_arrays(np.asarray(z, float), np.asarray(wheel_angle_rad, float))
     n_g, h, r = wheel.grouser_count, wheel.grouser_height_m, wheel.radius_m
     if n_g == 0 or h <= 0:
         return np.zeros(z.shape)
-    tf = entry_angle(z, r)[..., None]
-    tr = exit_angle(z, r, contact.eta)[..., None]
-    tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
     thk = grouser_angles(ang, n_g)                                   # (..., n_g)
-    inside = (thk >= tr) & (thk <= tf)
-    lq = surcharge_length(h, soil.phi_rad) / r
-    lo = np.maximum(thk - lq, tr)
-    hi = np.clip(thk, tr, tf)
-    x, w = _gauss_legendre(n_arc)
-    arc = lo[..., None] + (hi - lo)[..., None] * x                    # (..., n_g, n_arc)
-    sig = normal_stress_static(arc, tf[..., None], tr[..., None], tm[..., None], soil, wheel)
-    q = np.sum(sig * w, axis=-1)                                      # mean over the arc
-    sp = passive_stress(h, q, soil)
+    zk = np.broadcast_to(z[..., None], thk.shape)
+    inside = (thk >= exit_angle(zk, r, contact.eta)) & (thk <= entry_angle(zk, r))
+    # only the grousers in contact (a few of n_g) are evaluated
+    sp = np.zeros(thk.shape)
+    sp[inside] = grouser_passive_stress(zk[inside], thk[inside], slip, wheel, soil, contact, n_arc)
     count = inside.sum(axis=-1)
-    total = np.where(inside, sp, 0.0).sum(axis=-1)
-    return np.where(count > 0, total / np.maximum(count, 1), 0.0)
+    return np.where(count > 0, sp.sum(axis=-1) / np.maximum(count, 1), 0.0)
 
 
 def dynamic_amplitude(z, wheel_angle_rad, cfg: TestbedConfig, slip=None):

@@ -26,6 +26,9 @@ from .config import TestbedConfig, validate
 
 CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
 
+#: force tables reach Z_BAND times the static (or present) sinkage, see _build_tables
+Z_BAND = 1.5
+
 
 class SimulationError(RuntimeError):
     """The simulated wheel left the model's domain (e.g. sank beyond the wheel)."""
@@ -79,12 +82,36 @@ def static_sinkage(cfg: TestbedConfig, slip: float | None = None, load_N: float 
 
 
 class _Tables:
-    """Force tables in z (and grouser phase) for one operating point."""
+    """Force tables in z (and grouser phase) for one operating point.
 
-    def __init__(self, cfg: TestbedConfig, slip: float, z_top: float, nz: int = 8001):
+    * 1-D tables on a fine uniform z grid: static forces F0, unit-pressure gains G
+      (Eqs. 4.9-4.11 split as F = F0 + dp G), A_gamma (Eq. 4.21/5.8), theta_f and theta_r.
+    * Grousers: A_sigma = k'g sigma_p_bar(z, grouser phase) (Eqs. 5.3-5.7).  sigma_p_bar jumps
+      whenever a grouser enters (theta_k = theta_f) or leaves (theta_k = theta_r) the contact,
+      at phases that move with z, so it is not tabulated as such.  With d in [0, P) the
+      distance of the front-most grouser in contact below theta_f (P = 2 pi / n_g), the
+      grousers in contact sit at theta_f - d - m P, m = 0 .. c-1, with
+      c = floor((theta_f - theta_r - d) / P) + 1 computed exactly from the actual z at every
+      evaluation.  The tables hold the partial sums Q_c(z, d) = sum_{m<c} sigma_p(theta_f - d - m P)
+      of the continuous single-grouser stress (model.grouser_passive_stress), which are smooth
+      in (z, d); sigma_p_bar = Q_c / c.  The jumps are therefore exact, not smeared over a cell.
+    * With ``dynamic.clip_negative_stress`` (ERRATA 9), the clipping correction
+      C(z, u) = F(sigma0 + u clipped at 0) - (F0 + u G) for u < 0 on a (z, u) grid.
+    """
+
+    #: z rows and points per contact segment of the grouser table
+    NZG = 101
+    NSEG = 65
+    #: (z, u) grid of the clipping correction
+    NZC = 101
+    NU = 65
+
+    def __init__(self, cfg: TestbedConfig, slip: float, z_top: float, nz: int = 4001,
+                 clip_u_max: float = 0.0):
         self.z_top = z_top
         self.nz = nz
         self.dz = z_top / (nz - 1)
+        self.cfg, self.slip = cfg, slip
         z = np.linspace(0.0, z_top, nz)
         z[0] = 1e-12
         fp = model.force_parts(z, slip, cfg.wheel, cfg.soil, cfg.contact)
@@ -94,28 +121,105 @@ class _Tables:
         self.gz = fp.gain_normal_m2.tolist()
         self.gx = fp.gain_drawbar_m2.tolist()
         self.gt = fp.gain_torque_m3.tolist()
+        self.theta_f = fp.theta_f.tolist()
+        self.theta_r = fp.theta_r.tolist()
         d = cfg.dynamic
         lc = model.contact_length(fp.theta_f, fp.theta_r, cfg.wheel.radius_m)
         amp = model.density_amplitude(lc, d, cfg.soil) if d.enabled else np.zeros_like(lc)
         self.a_gamma = amp.tolist()
-        # grouser passive-stress amplitude on a (z, grouser phase) grid
+        self.amp_max = float(np.max(amp))
+        # grouser passive-stress partial sums Q_c(z, d), c = 1 .. c_max (see class docstring)
         self.grouser = cfg.wheel.has_grousers and d.enabled and d.kg_prime > 0
         if self.grouser:
-            ng = cfg.wheel.grouser_count
-            self.npsi = 128
-            self.psi_period = 2 * math.pi / ng
-            self.nzg = 201
-            self.dzg = z_top / (self.nzg - 1)
-            zg = np.linspace(0.0, z_top, self.nzg)
+            period = 2 * math.pi / cfg.wheel.grouser_count
+            self.psi_period = period
+            self.dzg = z_top / (self.NZG - 1)
+            self.dd = period / (self.NSEG - 1)
+            zg = np.linspace(0.0, z_top, self.NZG)
             zg[0] = 1e-12
-            psi = np.arange(self.npsi + 1) * self.psi_period / self.npsi
-            rows = []
-            for k0 in range(0, self.nzg, 50):
-                zz = zg[k0:k0 + 50, None]
-                rows.append(d.kg_prime * model.mean_passive_stress(
-                    zz, psi[None, :], slip, cfg.wheel, cfg.soil, cfg.contact))
-            self.a_sigma = np.vstack(rows)  # (nzg, npsi+1)
-            self.a_sigma_flat = self.a_sigma.ravel().tolist()
+            tf = model.entry_angle(zg, cfg.wheel.radius_m)
+            span = tf - model.exit_angle(zg, cfg.wheel.radius_m, cfg.contact.eta)
+            self.c_max = int(np.max(span) // period) + 1
+            dgrid = np.linspace(0.0, period, self.NSEG)
+            m = np.arange(self.c_max)
+            theta = tf[:, None, None] - dgrid[None, :, None] - m[None, None, :] * period
+            sp = model.grouser_passive_stress(zg[:, None, None], theta, slip, cfg.wheel,
+                                              cfg.soil, cfg.contact)   # (NZG, NSEG, c_max)
+            q = d.kg_prime * np.cumsum(sp, axis=-1)
+            self.q_sums = np.moveaxis(q, -1, 0)                       # (c_max, NZG, NSEG)
+            self.q_flat = self.q_sums.ravel().tolist()
+            self.amp_max += d.kg_prime * float(np.max(sp))
+        self.clip = bool(cfg.dynamic.clip_negative_stress)
+        self.clip_u_max = 0.0
+        if self.clip:
+            self._build_clip(max(clip_u_max, 1.25 * self.amp_max, 1.0))
+
+    def lookup(self, z, wheel_angle_rad):
+        """Vectorised table look-up: (index, fraction, amplitude A [Pa]) at sinkages z.
+
+        The same interpolation as the testbed's integration loop, for its outputs.
+        """
+        z = np.asarray(z, float)
+        x = z / self.dz
+        i = np.clip(x.astype(np.int64), 0, self.nz - 2)
+        fr = x - i
+
+        def lerp(tab):
+            arr = np.asarray(tab)
+            return arr[i] + fr * (arr[i + 1] - arr[i])
+
+        amp = lerp(self.a_gamma)
+        if self.grouser:
+            period = self.psi_period
+            tfz = lerp(self.theta_f)
+            span = tfz - lerp(self.theta_r)
+            dd = np.mod(np.mod(wheel_angle_rad, period) + tfz, period)
+            inside = span >= dd
+            c = np.clip(np.floor((span - dd) / period).astype(np.int64) + 1, 1, self.c_max)
+            y = dd / self.dd
+            js = np.minimum(y.astype(np.int64), self.NSEG - 2)
+            fs = y - js
+            xg = z / self.dzg
+            ig = np.clip(xg.astype(np.int64), 0, self.NZG - 2)
+            frg = xg - ig
+            q = self.q_sums
+            lo = q[c - 1, ig, js] + fs * (q[c - 1, ig, js + 1] - q[c - 1, ig, js])
+            hi = q[c - 1, ig + 1, js] + fs * (q[c - 1, ig + 1, js + 1] - q[c - 1, ig + 1, js])
+            amp = amp + np.where(inside, (lo * (1 - frg) + hi * frg) / c, 0.0)
+        return i, fr, amp
+
+    def _build_clip(self, u_max: float) -> None:
+        cfg = self.cfg
+        self.clip_u_max = u_max
+        self.dzc = self.z_top / (self.NZC - 1)
+        self.du = u_max / (self.NU - 1)
+        zc = np.linspace(0.0, self.z_top, self.NZC)
+        zc[0] = 1e-12
+        u = -np.linspace(0.0, u_max, self.NU)
+        zz, uu = (a.ravel() for a in np.meshgrid(zc, u, indexing="ij"))
+        lin = model.force_parts(zz, self.slip, cfg.wheel, cfg.soil, cfg.contact).with_pressure(uu)
+        clipped = model.wheel_forces(zz, self.slip, cfg.wheel, cfg.soil, cfg.contact, uu,
+                                     clip_negative_stress=True)
+        corr = [np.asarray(c) - np.asarray(l) for c, l in zip(clipped, lin)]  # (Fz, DP, T)
+        self.clip_corr = [c.reshape(self.NZC, self.NU) for c in corr]
+        self.clip_cz = corr[0].tolist()
+
+    def clip_correction(self, z, u):
+        """C(z, u) for (Fz, DP, T), vectorised; zero for u >= 0 (bilinear on the grid)."""
+        z = np.asarray(z, float)
+        u = np.asarray(u, float)
+        x = z / self.dzc
+        i = np.clip(x.astype(int), 0, self.NZC - 2)
+        fx = x - i
+        y = np.minimum(np.maximum(-u, 0.0) / self.du, self.NU - 1 - 1e-9)
+        j = y.astype(int)
+        fy = y - j
+        out = []
+        for c in self.clip_corr:
+            a = c[i, j] + fy * (c[i, j + 1] - c[i, j])
+            b = c[i + 1, j] + fy * (c[i + 1, j + 1] - c[i + 1, j])
+            out.append(a + fx * (b - a))
+        return out
 
 
 class VirtualTestbed:
@@ -149,9 +253,16 @@ class VirtualTestbed:
     def _build_tables(self) -> None:
         z_eq = static_sinkage(self.cfg, self.slip, self.load)
         zgeo = 0.999 * self.cfg.wheel.radius_m / max(self.cfg.contact.eta, 1.0)
-        z_top = min(zgeo, max(3.0 * z_eq, 2.0 * self.z, 0.01))
+        # The tables span [0, z_top] with z_top a band above the larger of the static
+        # sinkage and the present one; a state that leaves it re-tabulates over twice the
+        # range (_retry_wider), so the band only sets the cost, never the result.
+        z_top = min(zgeo, max(Z_BAND * z_eq, Z_BAND * self.z, 0.004))
         self.z_eq = z_eq
-        self.tables = _Tables(self.cfg, self.slip, z_top)
+        self.tables = _Tables(self.cfg, self.slip, z_top, clip_u_max=self._clip_u_max())
+
+    def _clip_u_max(self) -> float:
+        old = getattr(self, "tables", None)
+        return old.clip_u_max if old is not None else 0.0
 
     def set_slip(self, slip: float) -> None:
         cfg = self.cfg.with_overrides(slip=slip)   # validates
@@ -205,71 +316,112 @@ class VirtualTestbed:
         has_fx = bool(self.effects)
         scale_l, extra_l, zoff_l = scale.tolist(), extra.tolist(), zoff.tolist()
         fric_fn = fric[0] if fric else None
-        if tb.grouser:
-            psi = np.mod(self.wheel_angle + ww * dt * k, tb.psi_period) / tb.psi_period * tb.npsi
-            psi_i = np.minimum(psi.astype(int), tb.npsi - 1)
-            psi_f = (psi - psi_i).tolist()
-            psi_i = psi_i.tolist()
-            a_flat, npsi1, dzg = tb.a_sigma_flat, tb.npsi + 1, tb.dzg
+        clip = tb.clip
+        if clip:
+            # the clipping table must cover the largest negative pressure of this block
+            need = (tb.amp_max + float(np.max(np.abs(extra)))) / max(float(np.min(scale)), 1e-6)
+            if need > tb.clip_u_max:
+                tb._build_clip(1.25 * need)
+            cz_flat, nu, inv_dzc, inv_du = tb.clip_cz, tb.NU, 1.0 / tb.dzc, 1.0 / tb.du
+            nu2 = tb.NU - 2
+        use_g = tb.grouser
+        if use_g:
+            period = tb.psi_period
+            psi_l = np.mod(ang_half, period).tolist()
+            q_flat, nseg, nzg, c_max = tb.q_flat, tb.NSEG, tb.NZG, tb.c_max
+            nseg1, inv_dd, inv_dzg = tb.NSEG - 1, 1.0 / tb.dd, 1.0 / tb.dzg
+            thf, thr = tb.theta_f, tb.theta_r
         f0z, gz, ag = tb.f0z, tb.gz, tb.a_gamma
         inv_dz = 1.0 / tb.dz
         nz1 = tb.nz - 1
         z, v = self.z, self.v
-        out_z = np.empty(n); out_v = np.empty(n); out_amp = np.empty(n)
-        out_idx = np.empty(n, dtype=np.int64); out_fr = np.empty(n)
-        use_g = tb.grouser
+        out_z = np.empty(n)
+        inv_m = 1.0 / M
 
-        def amp_at(zz, h):
-            x = zz * inv_dz
+        def accel(zz, vv, h):
+            """z'' = (W - Fz - C z') / M with Fz from the tables (inlined for speed)."""
+            ze = zz + zoff_l[h] if has_fx else zz
+            x = ze * inv_dz
             i = int(x)
             if i < 0 or i >= nz1:
-                raise _OutOfTable(zz)
+                raise _OutOfTable(ze)
             fr = x - i
             a = ag[i] + fr * (ag[i + 1] - ag[i])
             if use_g:
-                xg = zz / dzg
-                ig = int(xg)
-                frg = xg - ig
-                jp, fp = psi_i[h], psi_f[h]
-                base = ig * npsi1 + jp
-                a00 = a_flat[base]; a01 = a_flat[base + 1]
-                a10 = a_flat[base + npsi1]; a11 = a_flat[base + npsi1 + 1]
-                a += (a00 + fp * (a01 - a00)) * (1 - frg) + (a10 + fp * (a11 - a10)) * frg
-            return i, fr, a
-
-        def accel(zz, vv, h):
+                # grousers in contact: count c from the actual z, partial sum Q_c (see _Tables)
+                tfz = thf[i] + fr * (thf[i + 1] - thf[i])
+                span = tfz - (thr[i] + fr * (thr[i + 1] - thr[i]))
+                dd = (psi_l[h] + tfz) % period
+                if span >= dd:
+                    c = int((span - dd) / period) + 1
+                    if c > c_max:
+                        c = c_max
+                    y = dd * inv_dd
+                    js = int(y)
+                    if js >= nseg1:
+                        js = nseg1 - 1
+                    fs = y - js
+                    xg = ze * inv_dzg
+                    ig = int(xg)
+                    frg = xg - ig
+                    base = ((c - 1) * nzg + ig) * nseg + js
+                    a00 = q_flat[base]; a01 = q_flat[base + 1]
+                    a10 = q_flat[base + nseg]; a11 = q_flat[base + nseg + 1]
+                    a += ((a00 + fs * (a01 - a00)) * (1 - frg) + (a10 + fs * (a11 - a10)) * frg) / c
+            dp = a * sin_arg[h]
             if has_fx:
-                ze = zz + zoff_l[h]
-                i, fr, a = amp_at(ze, h)
-                fz = scale_l[h] * (f0z[i] + fr * (f0z[i + 1] - f0z[i])) + (
-                    a * sin_arg[h] + extra_l[h]) * (gz[i] + fr * (gz[i + 1] - gz[i]))
+                sc = scale_l[h]
+                dp += extra_l[h]
+                fz = sc * (f0z[i] + fr * (f0z[i + 1] - f0z[i])) + dp * (gz[i] + fr * (gz[i + 1] - gz[i]))
+                if clip and dp < 0:
+                    fz += sc * clip_fz(ze, dp / sc)
                 f = W - fz - C * vv
                 if fric_fn is not None:
                     f -= fric_fn(vv, f)
-                return f / M
-            i, fr, a = amp_at(zz, h)
-            fz = f0z[i] + fr * (f0z[i + 1] - f0z[i]) + a * sin_arg[h] * (gz[i] + fr * (gz[i + 1] - gz[i]))
-            return (W - fz - C * vv) / M
+                return f * inv_m
+            fz = f0z[i] + fr * (f0z[i + 1] - f0z[i]) + dp * (gz[i] + fr * (gz[i + 1] - gz[i]))
+            if clip and dp < 0:
+                fz += clip_fz(zz, dp)
+            return (W - fz - C * vv) * inv_m
+
+        def clip_fz(zz, u):
+            # C(z, u) for the vertical force, u < 0 (bilinear on the clipping grid)
+            x = zz * inv_dzc
+            ic = int(x)
+            fc = x - ic
+            y = -u * inv_du
+            iu = int(y)
+            if iu > nu2:
+                iu = nu2
+            fu = y - iu
+            b = ic * nu + iu
+            c00 = cz_flat[b]; c01 = cz_flat[b + 1]; c10 = cz_flat[b + nu]; c11 = cz_flat[b + nu + 1]
+            return (c00 + fu * (c01 - c00)) * (1 - fc) + (c10 + fu * (c11 - c10)) * fc
 
         hdt = 0.5 * dt
+        sixth = dt / 6.0
         try:
             for s in range(n):
                 h = 2 * s
-                i, fr, a = amp_at(z + zoff_l[h] if has_fx else z, h)
-                out_z[s] = z; out_v[s] = v; out_amp[s] = a; out_idx[s] = i; out_fr[s] = fr
+                out_z[s] = z
                 # classical RK4 on (z, v)
-                k1v = accel(z, v, h); k1z = v
-                k2v = accel(z + hdt * k1z, v + hdt * k1v, h + 1); k2z = v + hdt * k1v
-                k3v = accel(z + hdt * k2z, v + hdt * k2v, h + 1); k3z = v + hdt * k2v
-                k4v = accel(z + dt * k3z, v + dt * k3v, h + 2); k4z = v + dt * k3v
-                z += dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
-                v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+                k1v = accel(z, v, h)
+                k2z = v + hdt * k1v
+                k2v = accel(z + hdt * v, k2z, h + 1)
+                k3z = v + hdt * k2v
+                k3v = accel(z + hdt * k2z, k3z, h + 1)
+                k4z = v + dt * k3v
+                k4v = accel(z + dt * k3z, k4z, h + 2)
+                z += sixth * (v + 2 * k2z + 2 * k3z + k4z)
+                v += sixth * (k1v + 2 * k2v + 2 * k3v + k4v)
                 if not (z == z):  # NaN guard
                     raise SimulationError("simulation diverged (sinkage is NaN)")
         except _OutOfTable as exc:
             return self._retry_wider(n, exc.z)
-        # outputs from the tables at the sample states
-        idx, fr = out_idx, out_fr
+        # outputs from the tables at the sample states (vectorised, same interpolation)
+        ze = out_z + zoff[0:2 * n:2] if has_fx else out_z
+        idx, fr, out_amp = tb.lookup(ze, ang_half[0:2 * n:2])
+
         def lerp(tab):
             arr = np.asarray(tab)
             return arr[idx] + fr * (arr[idx + 1] - arr[idx])
@@ -278,6 +430,13 @@ class VirtualTestbed:
         fz = sc * lerp(tb.f0z) + dp * lerp(tb.gz)
         fx = sc * lerp(tb.f0x) + dp * lerp(tb.gx)
         tq = sc * lerp(tb.t0) + dp * lerp(tb.gt)
+        if clip:
+            neg = dp < 0
+            if np.any(neg):
+                cz, cx, ct = tb.clip_correction(ze[neg], dp[neg] / sc[neg])
+                fz[neg] += sc[neg] * cz
+                fx[neg] += sc[neg] * cx
+                tq[neg] += sc[neg] * ct
         t = (self.n + np.arange(n)) * dt
         angle = self.wheel_angle + ww * dt * np.arange(n)
         block = SampleBlock(
@@ -304,7 +463,9 @@ class VirtualTestbed:
             raise SimulationError(
                 f"sinkage {z_bad:.4g} m left the model's domain [0, {zgeo:.4g}) m "
                 "(eta*z beyond the wheel radius)")
-        self.tables = _Tables(self.cfg, self.slip, min(zgeo, 2 * self.tables.z_top))
+        old = self.tables
+        self.tables = _Tables(self.cfg, self.slip, min(zgeo, 2 * old.z_top),
+                              nz=min(2 * old.nz - 1, 16001), clip_u_max=old.clip_u_max)
         return self.advance(n)
 
     # -- sensor model (noise + Eq. 2.4 Butterworth) -------------------------------------------
