@@ -75,7 +75,6 @@ MEAS_CHANNELS = ("drawbar_pull_N", "normal_force_N", "torque_Nm")
 # state indices
 I_KPHI, I_PHI, I_K, I_P1, I_P2, I_WN = range(6)
 DIM_X = 6
-_HELD_STD = 1e-6    # std [deg] of a held phi inside the filter (the published std is the prior's)
 
 
 # ---------------------------------------------------------------------------------------
@@ -105,9 +104,12 @@ class EstimatorParams:
     normal_force_noise_N: float = 0.5
     torque_noise_Nm: float = 0.02
     # ... plus a model-error floor per filter update
-    drawbar_pull_floor_N: float = 0.02
+    # (absolute floors, and a part proportional to the declared normal load W: forces
+    # W * model_error_rel, torque W * r * model_error_rel)
+    drawbar_pull_floor_N: float = 0.05
     normal_force_floor_N: float = 0.05
-    torque_floor_Nm: float = 0.002
+    torque_floor_Nm: float = 0.005
+    model_error_rel: float = 0.02
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.005
     phi_std_floor_deg: float = 0.2
@@ -117,9 +119,9 @@ class EstimatorParams:
     adaptive_noise: bool = True            # scale R by the running NIS when it exceeds 1
     nis_time_constant_s: float = 2.0
     # observability handling
-    hold_unobservable: bool = True         # hold phi (consider parameter) until slip varies
-    excitation_slip_span: float = 0.15
+    held_fraction: float = 0.5             # posterior/prior std above this: "held at prior"
     slip_change_threshold: float = 0.03    # re-open omega/A when slip moves this much
+    nis_gate: float = 30.0                 # NIS above this down-weights the update
     # robustness / health
     reset_jump_s: float = 1.0              # a backwards stamp jump beyond this resets
     silence_s: float = 2.0                 # no samples for this long -> WARN "no data"
@@ -171,13 +173,13 @@ class EstimatorParams:
         positive = ("update_rate_Hz", "kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std",
                     "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
-                    "excitation_slip_span", "slip_change_threshold", "rejected_warn_window_s")
+                    "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
         nonneg = ("amplitude_prior_Pa", "q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel",
                   "q_wavenumber_rel", "drawbar_pull_noise_N", "normal_force_noise_N",
-                  "torque_noise_Nm", "beta", "kphi_std_floor_rel", "phi_std_floor_deg",
+                  "torque_noise_Nm", "beta", "model_error_rel", "kphi_std_floor_rel", "phi_std_floor_deg",
                   "K_std_floor_rel", "amplitude_std_floor_rel", "omega_std_floor_rel")
         for key in nonneg:
             if not getattr(self, key) >= 0:
@@ -304,8 +306,11 @@ class _Processing:
         self.filtered = bool(sn.enabled and sn.filter_enabled)
         if self.filtered:
             b, a = signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (self.fs / 2))
-            self.b = np.asarray(b)[::-1].copy()   # coefficients of z^-k, k = 0..n (ascending)
+            self.b = np.asarray(b)[::-1].copy()   # for np.polyval in z^-1 (highest power first)
             self.a = np.asarray(a)[::-1].copy()
+            self.b_df = [float(v) for v in b]     # direct-form coefficients (a[0] == 1)
+            self.a_df = [float(v) for v in a]
+            self.zi_unit = [float(v) for v in signal.lfilter_zi(b, a)]
 
     def response(self, omega):
         """H(omega) of filter then block mean (mean stamped at the block centre)."""
@@ -346,11 +351,26 @@ class _BatchUKF(UnscentedKalmanFilter):
         dz = sigmas_h - z
         return (dx * self.Wc[:, None]).T @ dz
 
-    def update_batch(self, z, R, **hx_args):
+    def update_batch(self, z, R, gate=math.inf, **hx_args):
+        """filterpy update from one batch hx call; robust to outliers.
+
+        When the innovation's NIS exceeds ``gate`` the measurement noise is inflated by
+        NIS/gate for this update (a Huber-like down-weighting), so a transient the model
+        does not describe (a slip step through the data filter) cannot throw the state.
+        Returns (NIS before inflation, whether it was inflated).
+        """
         rows = self.hx_batch(self.sigmas_f, **hx_args)
+        zp = self.Wm @ rows
+        d = rows - zp
+        S = (d * self.Wc[:, None]).T @ d + R
+        y = z - zp
+        nis = float(y @ np.linalg.solve(S, y))
+        gated = nis > gate
+        if gated:
+            R = R * (nis / gate)
         it = iter(rows)
         super().update(z, R=R, hx=lambda s, **_: next(it))
-        return rows
+        return nis, gated
 
 
 # ---------------------------------------------------------------------------------------
@@ -383,11 +403,20 @@ class OnlineEstimator:
         dt_u = self.block_n / fs
         # R per update: white noise averaged over the update interval (PSD matched, the
         # low-pass keeps the band of interest) plus a model floor
-        scale = 1.0 / self.block_n
-        self._R0 = np.diag([p.drawbar_pull_noise_N ** 2 * scale + p.drawbar_pull_floor_N ** 2,
-                            p.normal_force_noise_N ** 2 * scale + p.normal_force_floor_N ** 2,
-                            p.torque_noise_Nm ** 2 * scale + p.torque_floor_Nm ** 2])
+        self._R0 = np.diag(self._noise_std(cfg, p) ** 2)
         self._dt_nominal = dt_u
+
+    @staticmethod
+    def _noise_std(cfg: TestbedConfig, p: EstimatorParams) -> np.ndarray:
+        """1-sigma noise of (DP, Fz, T) per filter update: sensor noise averaged over the
+        block (white noise's PSD is kept: the low-pass keeps the band of interest) plus the
+        model-error floor (absolute and proportional to the declared load)."""
+        n = max(1, int(round(cfg.run.sample_rate_Hz / p.update_rate_Hz)))
+        W, r = cfg.rig.normal_load_N, cfg.wheel.radius_m
+        sensor = np.array([p.drawbar_pull_noise_N, p.normal_force_noise_N, p.torque_noise_Nm])
+        floor = np.hypot([p.drawbar_pull_floor_N, p.normal_force_floor_N, p.torque_floor_Nm],
+                         p.model_error_rel * W * np.array([1.0, 1.0, r]))
+        return np.sqrt(sensor ** 2 / n + floor ** 2)
 
     def _prior_oscillation(self, slip: float) -> tuple[float, float]:
         """(A, k) priors from the declared dynamic model at the declared sinkage."""
@@ -440,9 +469,7 @@ class OnlineEstimator:
         x0 = np.array([math.log(max(soil.kphi_prime, 1e-3)), soil.phi_deg, math.log(soil.K_m),
                        0.0, 0.0, k0])
         sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
-        self._holding = bool(p.hold_unobservable)
-        phi_var = (_HELD_STD ** 2) if self._holding else p.phi_prior_std_deg ** 2
-        P0 = np.diag([p.kphi_prior_rel_std ** 2, phi_var, p.K_prior_rel_std ** 2,
+        P0 = np.diag([p.kphi_prior_rel_std ** 2, p.phi_prior_std_deg ** 2, p.K_prior_rel_std ** 2,
                       sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2])
         points = MerweScaledSigmaPoints(DIM_X, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
         ukf = _BatchUKF(DIM_X, 3, self._dt_nominal, hx=None, fx=None, points=points,
@@ -456,8 +483,10 @@ class OnlineEstimator:
         self._last_t: float | None = None
         self._last_v = 0.0
         self._X = 0.0                     # terrain distance since the (re)start [m]
-        self._acc = [0.0] * 9
+        self._acc = [0.0] * 10
         self._acc_n = 0
+        self._slip_zi: list[float] | None = None    # state of the slip's processing filter
+        self._gated = 0
         self._prev_block: tuple[float, float] | None = None   # (t, s) of the previous update
         self._slip_ref: float | None = None
         self._slip_min = math.inf
@@ -517,14 +546,36 @@ class OnlineEstimator:
         a = self._acc
         a[0] += t; a[1] += z; a[2] += dp; a[3] += fz; a[4] += tq
         a[5] += ang; a[6] += ww; a[7] += v; a[8] += self._X
+        a[9] += self._processed_slip((ww * r - v) / (ww * r))
         self._acc_n += 1
         if self._acc_n >= self.block_n:
             new = self._process_block()
             return UpdateResult(True, None, reset, new)
         return UpdateResult(True, None, reset, False)
 
+    def _processed_slip(self, slip: float) -> float:
+        """Slip passed through the data's declared low-pass (the forces saw that slip).
+
+        The speeds are published raw while the forces went through the Butterworth: to first
+        order Butter(F(slip(t))) = F(Butter(slip(t))), so h(x) uses the filtered slip.
+        Direct form II transposed, O(1) per sample, started at steady state.
+        """
+        pr = self._proc
+        if not pr.filtered:
+            return slip
+        zi = self._slip_zi
+        b, a = pr.b_df, pr.a_df
+        if zi is None:
+            zi = self._slip_zi = [float(v) * slip for v in pr.zi_unit]
+        y = b[0] * slip + zi[0]
+        n = len(zi)
+        for k in range(n - 1):
+            zi[k] = b[k + 1] * slip + zi[k + 1] - a[k + 1] * y
+        zi[n - 1] = b[n] * slip - a[n] * y
+        return y
+
     def _flush_acc(self) -> None:
-        self._acc = [0.0] * 9
+        self._acc = [0.0] * 10
         self._acc_n = 0
 
     # -- filter step ----------------------------------------------------------------------
@@ -532,9 +583,8 @@ class OnlineEstimator:
         n = self._acc_n
         a = [v / n for v in self._acc]
         self._flush_acc()
-        t, z, dp, fz, tq, ang, ww, v, X = a
+        t, z, dp, fz, tq, ang, ww, v, X, slip = a
         r = self._cfg.wheel.radius_m
-        slip = (ww * r - v) / (ww * r)
         if not -0.5 < slip < 0.999:
             self.rejected["slip range"] = self.rejected.get("slip range", 0) + 1
             return False
@@ -542,8 +592,6 @@ class OnlineEstimator:
         rate = ww if self.grouser else v        # ds/dt
         self._slip_min = min(self._slip_min, slip)
         self._slip_max = max(self._slip_max, slip)
-        if self._holding and self._slip_max - self._slip_min >= self.params.excitation_slip_span:
-            self._release_phi()
         if self._slip_ref is None:
             self._slip_ref = slip
         elif abs(slip - self._slip_ref) > self.params.slip_change_threshold:
@@ -564,8 +612,8 @@ class OnlineEstimator:
             x_pr, P_pr = ukf.x.copy(), ukf.P.copy()
             meas = np.array([dp, fz, tq])
             R = self._R0 * self._r_scale
-            ukf.update_batch(meas, R, geo=geo, rate=rate)
-            nis = float(ukf.y @ ukf.SI @ ukf.y)
+            nis, gated = ukf.update_batch(meas, R, self.params.nis_gate, geo=geo, rate=rate)
+            self._gated += gated
             if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
@@ -595,8 +643,7 @@ class OnlineEstimator:
     def _Q(self, dt: float) -> np.ndarray:
         p = self.params
         qa = p.q_amplitude_rel * self._A_scale
-        q_phi = 0.0 if self._holding else p.q_phi_deg
-        return np.diag([p.q_kphi_rel ** 2, q_phi ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
+        return np.diag([p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
                         (p.q_wavenumber_rel * self._k_prior) ** 2]) * dt
 
     def _reopen_oscillation(self, full_wavenumber: bool, phase_only: bool = False) -> None:
@@ -652,48 +699,20 @@ class OnlineEstimator:
 
     # -- outputs ------------------------------------------------------------------------------
     def held(self) -> tuple[str, ...]:
-        return ("phi_deg",) if self._holding else ()
+        """Soil parameters the data has not informed: posterior std > ``held_fraction`` x prior.
 
-    def _phi_sensitivity(self) -> np.ndarray:
-        """d(ln k'phi, ln K)/d phi along the ridge the data leaves open at a fixed slip.
-
-        With phi held, (ln k'phi, ln K) converge to the values that explain the forces at
-        the held phi; a different phi moves them by this slope (weighted least squares on
-        the Jacobian of h at the current estimate, the noise R as weights).
+        At a fixed slip phi and K are seen only through tan(phi) (1 - exp(-j/K)) (see
+        :func:`observability`): the filter then keeps phi near its prior with a prior-sized
+        std (K follows along the ridge) and reports it here until the slip has varied.
         """
-        b = self._last_block
-        if b is None:
-            return np.zeros(2)
-        x = self.ukf.x
-        steps = np.array([1e-3, 1e-2, 1e-3])
-        pts = np.repeat(x[None, :], 6, axis=0)
-        for k, i in enumerate((I_KPHI, I_PHI, I_K)):
-            pts[2 * k, i] += steps[k]
-            pts[2 * k + 1, i] -= steps[k]
-        h = self._hx_batch(pts, b["geo"], b["rate"])
-        J = (h[0::2] - h[1::2]).T / (2 * steps)          # (3 channels, 3 params)
-        W = np.diag(1.0 / np.diag(self._R0))
-        Ja, Jc = J[:, [0, 2]], J[:, 1]
-        try:
-            return -np.linalg.solve(Ja.T @ W @ Ja, Ja.T @ W @ Jc)
-        except np.linalg.LinAlgError:
-            return np.zeros(2)
-
-    def _release_phi(self) -> None:
-        """Slip has varied: let phi be estimated, starting from the prior along the ridge."""
-        ukf = self.ukf
-        sl = self._phi_sensitivity()
-        var = self.params.phi_prior_std_deg ** 2
-        P = ukf.P.copy()
-        P[I_PHI, :] = 0.0
-        P[:, I_PHI] = 0.0
-        P[I_PHI, I_PHI] = var
-        a = [I_KPHI, I_K]
-        P[np.ix_(a, a)] += np.outer(sl, sl) * var
-        P[a, I_PHI] = P[I_PHI, a] = sl * var
-        ukf.P = 0.5 * (P + P.T)
-        self._holding = False
-        self._estimate_cache = None
+        P, p = self.ukf.P, self.params
+        out = []
+        for name, i, prior in (("kphi_prime", I_KPHI, p.kphi_prior_rel_std),
+                               ("phi_deg", I_PHI, p.phi_prior_std_deg),
+                               ("K_m", I_K, p.K_prior_rel_std)):
+            if math.sqrt(max(P[i, i], 0.0)) > p.held_fraction * prior:
+                out.append(name)
+        return tuple(out)
 
     def estimate(self) -> Estimate | None:
         if self._last_block is None:
@@ -707,12 +726,6 @@ class OnlineEstimator:
         p = self.params
         kphi = math.exp(x[I_KPHI]); K = math.exp(x[I_K])
         s_kphi, s_phi, s_K = sd[I_KPHI], sd[I_PHI], sd[I_K]
-        if self._holding:
-            # consider analysis: the held phi's prior uncertainty moves k'phi and K along the ridge
-            sl = self._phi_sensitivity()
-            s_phi = p.phi_prior_std_deg
-            s_kphi = math.hypot(s_kphi, sl[0] * s_phi)
-            s_K = math.hypot(s_K, sl[1] * s_phi)
         vals["kphi_prime"] = (kphi, kphi * math.hypot(s_kphi, p.kphi_std_floor_rel))
         vals["phi_deg"] = (float(x[I_PHI]), float(math.hypot(s_phi, p.phi_std_floor_deg)))
         vals["K_m"] = (K, K * math.hypot(s_K, p.K_std_floor_rel))
@@ -775,8 +788,8 @@ class OnlineEstimator:
         held = self.held()
         note = ""
         if held:
-            note = (f"; {', '.join(held)} held at prior (phi and K not separable at a fixed slip,"
-                    f" slip span {self._slip_max - self._slip_min:.2f} < {p.excitation_slip_span:g})")
+            note = (f"; {', '.join(held)} held near prior (not separable at the slips seen,"
+                    f" slip span {self._slip_max - self._slip_min:.2f})")
         return "OK", f"tracking ({self._updates} updates){note}"
 
 
@@ -841,7 +854,7 @@ def observability(cfg: TestbedConfig, slips, params: EstimatorParams | None = No
     soil = cfg.soil
     x0 = np.array([math.log(soil.kphi_prime), soil.phi_deg, math.log(soil.K_m)])
     steps = np.array([0.01, 0.05, 0.01])
-    sig = np.array([p.drawbar_pull_floor_N, p.normal_force_floor_N, p.torque_floor_Nm])
+    sig = OnlineEstimator._noise_std(cfg, p)
     info = np.zeros((3, 3))
     for slip in np.atleast_1d(slips):
         z = static_sinkage(cfg, slip=float(slip))
