@@ -1,0 +1,339 @@
+"""The catalogue of candidate effects: physically motivated terms with few parameters,
+each a :class:`~terra_ros.core.analysis.fitting.Family` over a class of
+:mod:`terra_ros.core.effects`, and the rules by which the diagnosis points to them."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import effects as fx
+from ..testbed import CHANNELS
+from .diagnose import T_SIGNIFICANT, Diagnosis
+from .fitting import Family
+
+
+def _ab(theta):
+    a, b = float(theta[0]), float(theta[1])
+    return math.hypot(a, b), math.atan2(b, a)
+
+
+class RunoutFamily(Family):
+    """Wheel runout/eccentricity (h = 1) or ovality (h = 2): e sin(h angle + phase) added to
+    the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase)."""
+
+    kind = "periodic"
+    labels = ("a_m", "b_m")
+
+    def __init__(self, harmonic: int, wheel_speed: float, evidence: str = ""):
+        super().__init__()
+        self.harmonic = harmonic
+        self.wheel_speed = wheel_speed
+        self.name = "wheel_runout" if harmonic == 1 else f"wheel_runout_h{harmonic}"
+        self.step = np.array([1e-5, 1e-5])
+        self.evidence = evidence
+        self.key = f"runout{harmonic}"
+
+    def effects(self, theta):
+        e, ph = _ab(theta)
+        return [fx.WheelRunout(e, ph, self.harmonic, self.wheel_speed)] if e > 0 else []
+
+    def describe(self, theta, data):
+        e, ph = _ab(theta)
+        return {"name": self.name, "kind": self.kind,
+                "frequency_rad_s": self.harmonic * self.wheel_speed,
+                "parameters": {"offset_m": e, "phase_rad": ph, "harmonic": self.harmonic},
+                "evidence": self.evidence}
+
+
+class PressureFamily(Family):
+    """A periodic uniform pressure a sin(arg + phase) (the thesis' A sin() of Eq. 4.17 with a
+    fitted amplitude): clock ``angle`` (arg = m * wheel angle), ``time`` (arg = omega t) or
+    ``terrain`` (arg = kappa x)."""
+
+    kind = "periodic"
+    labels = ("a_Pa", "b_Pa")
+
+    def __init__(self, name: str, frequency_rad_s: float, clock: str, *, multiple=None,
+                 omega=None, wavenumber=None, evidence: str = "", law: str = ""):
+        super().__init__()
+        self.name = name
+        self.frequency = float(frequency_rad_s)
+        self.clock, self.multiple, self.omega, self.wavenumber = clock, multiple, omega, wavenumber
+        self.step = np.array([20.0, 20.0])
+        self.evidence = evidence
+        self.law = law
+        self.key = f"pressure:{clock}:{self.frequency:.3f}"
+
+    def effects(self, theta):
+        a, ph = _ab(theta)
+        if a <= 0:
+            return []
+        return [fx.PeriodicPressure(a, ph, clock=self.clock, omega_rad_s=self.omega,
+                                    multiple=self.multiple, wavenumber_rad_per_m=self.wavenumber,
+                                    frequency_rad_s=self.frequency, name=self.name)]
+
+    def describe(self, theta, data):
+        a, ph = _ab(theta)
+        p = {"amplitude_Pa": a, "phase_rad": ph, "clock": self.clock}
+        if self.multiple is not None:
+            p["multiple_of_wheel_angle"] = self.multiple
+        if self.wavenumber is not None:
+            p["wavenumber_rad_per_m"] = self.wavenumber
+        if self.law:
+            p["law"] = self.law
+        return {"name": self.name, "kind": self.kind, "frequency_rad_s": self.frequency,
+                "parameters": p, "evidence": self.evidence}
+
+
+class TrendFamily(Family):
+    """Progressive sinkage by excavation (thesis Sec. 6.4.1, future work 1): the soil below the
+    wheel is removed at ``rate_m_s``."""
+
+    name = "progressive_sinkage"
+    kind = "trend"
+    labels = ("rate_m_s",)
+    key = "trend"
+
+    def __init__(self, evidence=""):
+        super().__init__()
+        self.step = np.array([2e-5])
+        self.evidence = evidence
+
+    def effects(self, theta):
+        return [fx.ProgressiveSinkage(float(theta[0]))]
+
+    def describe(self, theta, data):
+        return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
+                "parameters": {"rate_m_s": float(theta[0]),
+                               "excavated_over_run_m": float(theta[0]) * data.duration_s},
+                "evidence": self.evidence}
+
+
+class StepFamily(Family):
+    """A change of soil at ``at_s`` (relative to the run start): the static stress scales by
+    1 + d (sigma0 ~ gamma k'phi, so d is the relative change of gamma k'phi)."""
+
+    name = "soil_change"
+    kind = "step"
+    labels = ("ratio_minus_1",)
+    key = "step"
+    group = "step"
+
+    def __init__(self, at_s: float, evidence=""):
+        super().__init__()
+        self.at_s = float(at_s)
+        self.step = np.array([0.02])
+        self.evidence = evidence
+
+    def effects(self, theta):
+        return [fx.SoilChange(self.at_s, 1.0 + float(theta[0]))]
+
+    def describe(self, theta, data):
+        return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
+                "parameters": {"at_s": self.at_s + float(data.t_s[0]) - float(data.t_s[0]),
+                               "at_stamp_s": self.at_s + float(data.t_s[0]),
+                               "ratio": 1.0 + float(theta[0])},
+                "evidence": self.evidence}
+
+
+class FrictionFamily(Family):
+    """Friction/stiction in the vertical guide (``GuideFriction``, regularised Stribeck law),
+    as the thesis suspects from Fig. 4.13 (flat sinkage while the normal force oscillates):
+    Coulomb level F_c and break-away excess F_s - F_c."""
+
+    name = "guide_friction"
+    kind = "friction"
+    labels = ("coulomb_N", "stiction_excess_N")
+    key = "friction"
+
+    def __init__(self, load_N: float, evidence="", velocity_scale=2e-4):
+        super().__init__()
+        self.step = np.array([0.2, 0.2])
+        self.evidence = evidence
+        self.velocity_scale = velocity_scale
+        W = load_N
+        #: friction is far from linear at F_c = 0: linearise at a few levels instead
+        self.start_points = [np.array([f * W, 0.5 * f * W]) for f in (0.01, 0.03, 0.1, 0.3)]
+
+    def _levels(self, theta):
+        fc = abs(float(theta[0]))
+        return fc, fc + abs(float(theta[1]))
+
+    def effects(self, theta):
+        fc, fs = self._levels(theta)
+        return [fx.GuideFriction(fc, fs, velocity_scale_m_s=self.velocity_scale)] if fs > 0 else []
+
+    def describe(self, theta, data):
+        fc, fs = self._levels(theta)
+        return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
+                "parameters": {"coulomb_N": fc, "stiction_N": fs,
+                               "velocity_scale_m_s": self.velocity_scale},
+                "evidence": self.evidence}
+
+
+class StochasticFamily(Family):
+    """Random terrain density variation: a latent stress factor s(t) = 1 + sum c_k hat_k(t)
+    with knots every ``spacing_s`` (the correlation time L/V).  A realisation cannot be
+    forecast, so on held-out data the knot values there are re-estimated from the held-out
+    samples themselves (all four channels through the model's own response to a density
+    change) and every such value counts as a parameter in the criterion: the effect is kept
+    only when one common density signal explains the channels together well enough to pay
+    for its parameters."""
+
+    name = "terrain_density_variation"
+    kind = "stochastic"
+    holdout_refit = True
+    key = "stochastic"
+    group = "stochastic"
+
+    def __init__(self, data, t_start: float, spacing_s: float, split_s: float, evidence=""):
+        super().__init__()
+        t_end = float(data.t_s[-1] - data.t_s[0])
+        self.spacing = float(spacing_s)
+        self.knots = np.arange(t_start, t_end + 1e-9, spacing_s)
+        self.labels = tuple(f"c{k}" for k in range(len(self.knots)))
+        self.theta0 = np.zeros(len(self.knots))
+        self.step = np.full(len(self.knots), 0.02)
+        self.in_test = self.knots >= split_s
+        self.evidence = evidence
+        self.dt = data.dt
+
+    def _scale(self, theta):
+        kn = np.concatenate([[self.knots[0] - self.spacing], self.knots,
+                             [self.knots[-1] + self.spacing]])
+        vals = np.concatenate([[1.0], 1.0 + np.asarray(theta, float), [1.0]])
+        return fx.TabulatedStressScale(kn, vals, spacing_s=self.spacing)
+
+    def effects(self, theta):
+        return [self._scale(theta)] if np.any(np.asarray(theta) != 0) else []
+
+    def make_columns(self, ev, families, thetas, pred):
+        """Response to one knot (a hat of stress factor) simulated mid-run, shifted to every
+        knot: the rig, soil and filter respond nearly time-invariantly to small changes."""
+        fi = families.index(self)
+        kc = int(np.argmin(np.abs(self.knots - 0.5 * (self.knots[0] + self.knots[-1]))))
+        th = [t.copy() for t in thetas]
+        h = 0.02
+        th[fi][kc] += h
+        p = ev.predict(families, th)
+        n = ev.data.n
+        cols = []
+        for k in range(len(self.knots)):
+            m = int(round((self.knots[k] - self.knots[kc]) / self.dt))
+            col = {}
+            for ch in CHANNELS:
+                base = (p[ch] - pred[ch]) / h if p is not None else np.zeros(n)
+                out = np.zeros(n)
+                if m >= 0:
+                    out[m:] = base[:n - m]
+                else:
+                    out[:n + m] = base[-m:]
+                col[ch] = out
+            cols.append(col)
+        return cols
+
+    def describe(self, theta, data):
+        c = np.asarray(theta, float)
+        return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
+                "parameters": {"std": float(np.std(c)), "knot_spacing_s": self.spacing,
+                               "correlation_length_m": self.spacing * data.carriage_speed,
+                               "knots": int(len(c)), "knots_refit_on_held_out": int(self.in_test.sum())},
+                "evidence": self.evidence}
+
+
+# -------------------------------------------------------------------------------------------
+def build_candidates(data, diag: Diagnosis, ev) -> list:
+    """Candidate families the diagnosis points to (each with its evidence string)."""
+    cfg = data.declared
+    out, keys = [], set()
+
+    def add(f):
+        if f.key not in keys:
+            keys.add(f.key)
+            out.append(f)
+
+    ww = data.wheel_speed
+    x3 = False
+    for p in diag.peaks:
+        ev_txt = (f"residual peak in {p.channel} at {p.frequency_rad_s:.3g} rad/s, "
+                  f"{p.ratio:.0f}x the noise floor")
+        if not p.matches:
+            lam = 2 * math.pi * data.carriage_speed / p.frequency_rad_s
+            add(PressureFamily("periodic_disturbance", p.frequency_rad_s, "time",
+                               omega=p.frequency_rad_s,
+                               evidence=ev_txt + f"; no run frequency matches (as a terrain "
+                               f"feature at carriage speed: wavelength {lam * 1e3:.3g} mm)"))
+            continue
+        lab, f = p.matches[0]
+        ev_txt += f", matches {lab} ({f:.3g} rad/s)"
+        if lab.startswith("wheel rotation"):
+            k = 1 if lab == "wheel rotation" else int(lab.split("x")[-1])
+            if k <= 2:
+                add(RunoutFamily(k, ww, ev_txt))
+            add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
+                               k * ww, "angle", multiple=k, evidence=ev_txt))
+        elif lab.startswith("grouser passing"):
+            m = cfg.wheel.grouser_count * (2 if "x2" in lab else 1)
+            add(PressureFamily("thesis_oscillation" + ("_x2" if "x2" in lab else ""), m * ww,
+                               "angle", multiple=m, evidence=ev_txt,
+                               law="grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)"))
+        elif lab.startswith("smooth-wheel ripple, Eq. 4.22"):
+            add(PressureFamily("thesis_oscillation", f, "time", omega=f, evidence=ev_txt,
+                               law="Eq. 4.22 omega = -36.9 i + 36.5"))
+        elif lab.startswith("smooth-wheel ripple, speed law"):
+            kappa = cfg.dynamic.ripple_wavenumber_rad_per_m
+            add(PressureFamily("thesis_oscillation", f, "terrain", wavenumber=kappa,
+                               evidence=ev_txt, law="speed law omega = kappa V (ERRATA 4)"))
+        elif lab.startswith("declared oscillation x3"):
+            x3 = True
+    tz = diag.trend_t
+    ch_t = max(CHANNELS, key=lambda c: abs(tz[c]))
+    if abs(tz[ch_t]) > T_SIGNIFICANT:
+        add(TrendFamily(f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
+                        f"(slope {diag.trend_slope[ch_t]:.3g}/s)"))
+    st = diag.step_t
+    ch_s = max(CHANNELS, key=lambda c: abs(st[c]))
+    if abs(st[ch_s]) > T_SIGNIFICANT:
+        t0 = diag.step_time_s[ch_s]
+        ev_s = (f"mean of the {ch_s} residual changes at {t0:.2f} s, t = {st[ch_s]:.1f}")
+        for d in (-0.3, -0.15, 0.0, 0.15, 0.3):
+            if ev.settle_s + 0.2 < t0 + d < ev.split_s - 0.5:
+                f = StepFamily(t0 + d, ev_s)
+                f.key = f"step{d}"
+                add(f)
+    lowf = diag.lowfreq_excess
+    ch_l = max(CHANNELS, key=lambda c: lowf[c])
+    if lowf[ch_l] > 4.0 or abs(tz[ch_t]) > T_SIGNIFICANT or abs(st[ch_s]) > T_SIGNIFICANT:
+        ev_l = (f"broadband low-frequency excess in the {ch_l} residual: "
+                f"{lowf[ch_l]:.1f}x the 1-3 Hz level below 0.5 Hz")
+        for sp in (0.5, 1.0, 2.0):
+            f = StochasticFamily(data, ev.settle_s, sp, ev.split_s, ev_l)
+            f.key = f"stochastic{sp}"
+            add(f)
+    if cfg.dynamic.enabled and (diag.peaks or x3 or lowf[ch_l] > 4.0 or _friction_sig(diag)):
+        add(FrictionFamily(cfg.rig.normal_load_N, _friction_text(diag, x3)))
+    return out
+
+
+def _friction_sig(diag) -> bool:
+    f = diag.friction
+    if not f:
+        return False
+    z = f["sinkage_m"]["amplitude_ratio_error"]
+    n = f["normal_force_N"]["amplitude_ratio_error"]
+    return abs(z - n) > 0.1 or abs(f["sinkage_m"]["corr_with_velocity_sign"]) > 0.2
+
+
+def _friction_text(diag, x3) -> str:
+    f = diag.friction
+    parts = []
+    if f:
+        parts.append("sinkage oscillation off by {:+.0%} of the model's, normal force by {:+.0%}"
+                     .format(f["sinkage_m"]["amplitude_ratio_error"],
+                             f["normal_force_N"]["amplitude_ratio_error"]))
+        parts.append("sinkage residual vs sign of the rig velocity r = {:.2f}"
+                     .format(f["sinkage_m"]["corr_with_velocity_sign"]))
+    if x3:
+        parts.append("peak at 3x the oscillation frequency")
+    return "; ".join(parts) or "declared oscillation moves the rig"

@@ -1,0 +1,138 @@
+"""What the analysis sees of a run: the measurements and the declared configuration.
+
+Only the contract's measurement topics and ``/testbed/config`` are used (never ``/sim/``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import yaml
+from scipy import signal
+
+from ..config import TestbedConfig, config_from_contract_yaml
+from ..testbed import CHANNELS
+
+
+class AnalysisError(ValueError):
+    """The data cannot be analysed (too short, non-uniform sampling, non-finite values)."""
+
+
+@dataclass
+class RunData:
+    t_s: np.ndarray
+    channels: dict                 # CHANNELS -> measured arrays
+    wheel_angle_rad: np.ndarray
+    wheel_speed_rad_s: np.ndarray
+    carriage_speed_m_s: np.ndarray
+    declared: TestbedConfig        # from /testbed/config
+    source: str = "run"
+
+    # -- construction ----------------------------------------------------------------------
+    @classmethod
+    def from_bag(cls, bag, source: str | None = None) -> "RunData":
+        return cls(t_s=np.asarray(bag.t_s, float),
+                   channels={ch: np.asarray(getattr(bag, ch), float) for ch in CHANNELS},
+                   wheel_angle_rad=np.asarray(bag.wheel_angle_rad, float),
+                   wheel_speed_rad_s=np.asarray(bag.wheel_speed_rad_s, float),
+                   carriage_speed_m_s=np.asarray(bag.carriage_speed_m_s, float),
+                   declared=bag.config, source=str(source or bag.path)).checked()
+
+    @classmethod
+    def from_block(cls, block, declared: dict | str, source: str = "block") -> "RunData":
+        """From a :class:`SampleBlock` and a /testbed/config document (dict or YAML text)."""
+        text = declared if isinstance(declared, str) else yaml.safe_dump(declared)
+        return cls(t_s=np.asarray(block.t_s, float),
+                   channels={ch: np.asarray(getattr(block, ch), float) for ch in CHANNELS},
+                   wheel_angle_rad=np.asarray(block.wheel_angle_rad, float),
+                   wheel_speed_rad_s=np.asarray(block.wheel_speed_rad_s, float),
+                   carriage_speed_m_s=np.asarray(block.carriage_speed_m_s, float),
+                   declared=config_from_contract_yaml(text), source=source).checked()
+
+    def checked(self) -> "RunData":
+        n = len(self.t_s)
+        if n < 200:
+            raise AnalysisError(f"{self.source}: only {n} samples (need at least 200)")
+        arrays = {"t_s": self.t_s, **self.channels, "wheel_angle_rad": self.wheel_angle_rad,
+                  "wheel_speed_rad_s": self.wheel_speed_rad_s,
+                  "carriage_speed_m_s": self.carriage_speed_m_s}
+        for name, a in arrays.items():
+            if a.shape != (n,):
+                raise AnalysisError(f"{self.source}: {name} has {a.shape} samples, expected {n}")
+            if not np.all(np.isfinite(a)):
+                raise AnalysisError(f"{self.source}: {name} holds non-finite values")
+        dt = np.diff(self.t_s)
+        if np.any(dt <= 0):
+            raise AnalysisError(f"{self.source}: sample times do not increase")
+        fs = self.declared.run.sample_rate_Hz
+        med = float(np.median(dt))
+        if abs(med * fs - 1.0) > 0.01:
+            raise AnalysisError(f"{self.source}: samples are {1 / med:.4g} Hz apart but "
+                                f"/testbed/config declares run.sample_rate_Hz = {fs:g}")
+        if np.max(np.abs(dt - med)) > 0.5 * med:
+            raise AnalysisError(f"{self.source}: sampling is not uniform (gaps in the data)")
+        if np.median(self.wheel_speed_rad_s) <= 0:
+            raise AnalysisError(f"{self.source}: the wheel does not turn (omega_w <= 0)")
+        return self
+
+    # -- derived -----------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) + self.dt
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.declared.run.sample_rate_Hz
+
+    @property
+    def wheel_speed(self) -> float:
+        return float(np.median(self.wheel_speed_rad_s))
+
+    @property
+    def carriage_speed(self) -> float:
+        return float(np.median(self.carriage_speed_m_s))
+
+    @property
+    def slip(self) -> float:
+        """Measured slip i = (omega_w r - V) / (omega_w r) (Eq. 3.17), median over the run."""
+        wr = self.wheel_speed * self.declared.wheel.radius_m
+        return float((wr - self.carriage_speed) / wr)
+
+    @property
+    def filtered(self) -> bool:
+        sn = self.declared.sensor
+        return bool(sn.enabled and sn.filter_enabled)
+
+    def model_config(self) -> TestbedConfig:
+        """The declared model at the measured operating point, noise-free (the analysis
+        applies the declared filter itself), starting at the first measured sinkage."""
+        cfg = self.declared
+        slip = min(max(self.slip, 0.0), 0.99)
+        z0 = float(np.clip(self.channels["sinkage_m"][0], 1e-4, 0.5 * cfg.wheel.radius_m))
+        return replace(cfg,
+                       run=replace(cfg.run, slip=slip, wheel_speed_rad_s=self.wheel_speed,
+                                   duration_s=self.duration_s),
+                       rig=replace(cfg.rig, initial_sinkage_m=z0),
+                       sensor=replace(cfg.sensor, enabled=False))
+
+    def effective_samples(self, n_samples: int) -> float:
+        """Independent samples among n consecutive ones: filtered white noise decorrelates
+        over ~1/(2 B) with B the filter's noise bandwidth (~1.11 f_c for 2nd-order
+        Butterworth)."""
+        if not self.filtered:
+            return float(n_samples)
+        fc = self.declared.sensor.filter_cutoff_Hz
+        return float(max(2.0, min(n_samples, n_samples * self.dt * 2.0 * 1.11 * fc)))
+
+
+def apply_filter(cfg: TestbedConfig, x: np.ndarray) -> np.ndarray:
+    """The declared data filter (Eq. 2.4, ERRATA 3), causal and started at rest on x[0] like
+    the testbed's sensor model."""
+    sn = cfg.sensor
+    b, a = signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (cfg.run.sample_rate_Hz / 2))
+    zi = signal.lfilter_zi(b, a) * x[0]
+    return signal.lfilter(b, a, x, zi=zi)[0]

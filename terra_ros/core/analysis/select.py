@@ -1,0 +1,218 @@
+"""Model selection on held-out data and the top-level :func:`analyze`.
+
+1. Fit the declared model on the first part of the run (train), predict the rest (held-out).
+2. Diagnose the residuals (:mod:`.diagnose`), build the candidates they point to
+   (:mod:`.catalogue`).
+3. Greedy forward selection: each candidate is fitted on the train part jointly with the
+   declared model's soil constants (a linearised Gauss-Newton step from "effect off"), then
+   scored on the held-out part with a BIC-type criterion
+   H = sum_ch n_eff ln(MSE_ch) + k ln(n_eff)
+   (n_eff: effective independent samples of the filtered data).  The best candidate is kept
+   when it lowers H by more than ``DELTA_H``; it is then refitted with whole simulations and
+   the held-out gain is confirmed on that exact prediction.  Up to ``max_effects`` rounds.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..testbed import CHANNELS
+from .catalogue import build_candidates
+from .data import RunData
+from .diagnose import diagnose
+from .fitting import Evaluator, fit_declared
+
+#: decrease of the held-out criterion needed to keep an effect (-2 ln Bayes factor > 10)
+DELTA_H = 10.0
+
+
+def _lin(pred, cols, deltas):
+    out = {ch: pred[ch].copy() for ch in CHANNELS}
+    j = 0
+    for d in deltas:
+        for v in d:
+            for ch in CHANNELS:
+                out[ch] += v * cols[j][ch]
+            j += 1
+    return out
+
+
+def _n_scored_params(fam) -> int:
+    return fam.n_params
+
+
+def _screen(ev, fams, thetas, pred, base_cols, cand):
+    """Linearised fit of one candidate on the train part; returns (thetas, linear prediction).
+
+    A strongly nonlinear candidate (friction) offers ``start_points``: the linearisation is
+    then made at each of them (from a whole simulation there) and the best on train is kept.
+    """
+    starts = getattr(cand, "start_points", None)
+    if starts:
+        best = None
+        for th_s in starts:
+            p_s = ev.predict(fams + [cand], thetas + [np.asarray(th_s, float)])
+            if p_s is None:
+                continue
+            out = _screen_at(ev, fams, thetas, p_s, base_cols, cand, np.asarray(th_s, float))
+            c = ev.weighted_cost(out[1], ev.train)
+            if best is None or c < best[0]:
+                best = (c, out)
+        if best is None:
+            raise ValueError("no start point simulates")
+        return best[1]
+    return _screen_at(ev, fams, thetas, pred, base_cols, cand, cand.theta0.copy())
+
+
+def _screen_at(ev, fams, thetas, pred, base_cols, cand, theta_start):
+    fams2 = fams + [cand]
+    th2 = thetas + [theta_start]
+    ci = len(fams)
+    cols = ev.columns(fams2, th2, pred, [ci])
+    if cand.holdout_refit:
+        use = ~cand.in_test
+        cols_tr = [c for c, u in zip(cols, use) if u]
+        d_base, d_tr = ev.solve(fams2, th2, pred, base_cols + cols_tr, [0, ci], ev.train)
+        theta_c = theta_start.copy()
+        theta_c[use] = theta_c[use] + d_tr
+        lin = _lin(pred, base_cols + cols_tr, [d_base, d_tr])
+        # the realisation on the held-out part, from the held-out samples themselves
+        cols_te = [c for c, u in zip(cols, use) if not u]
+    else:
+        d_base, d_c = ev.solve(fams2, th2, pred, base_cols + cols, [0, ci], ev.train)
+        theta_c = theta_start + d_c
+        lin = _lin(pred, base_cols + cols, [d_base, d_c])
+    if cand.holdout_refit and cols_te:
+        d_te = _solve_plain(ev, lin, cols_te, ev.test)
+        theta_c[~use] = theta_c[~use] + d_te
+        lin = _lin(lin, cols_te, [d_te])
+    th_new = [t.copy() for t in thetas]
+    th_new[0] = th_new[0] + d_base
+    return th_new + [theta_c], lin
+
+
+def _solve_plain(ev, pred, cols, mask):
+    r = ev.stack(ev.residuals(pred), mask)
+    J = np.column_stack([ev.stack(c, mask) for c in cols])
+    sc = np.sqrt(np.sum(J * J, axis=0))
+    sc[sc == 0] = 1.0
+    Js = J / sc
+    d = np.linalg.solve(Js.T @ Js + 1e-6 * np.eye(J.shape[1]), Js.T @ r)
+    return d / sc
+
+
+def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effects: int = 3,
+            progress=None, polish_iters: int = 2) -> dict:
+    """Fit, diagnose, select; returns the report dictionary (see :mod:`.report`)."""
+    say = progress or (lambda msg: None)
+    t_start = time.perf_counter()
+    ev = Evaluator(data, settle_s=settle_s, holdout=holdout, progress=say)
+    base, th_base, pred0 = fit_declared(ev)
+    fams, thetas, pred = [base], [th_base], pred0
+    k_cur = 0
+    H0 = ev.criterion(pred0, ev.test, 0)
+    H_cur = H0
+    # the model's own dynamic part (for the friction signature) and the rig velocity
+    dyn_part = velocity = None
+    if base.dynamic:
+        th_static = th_base.copy()
+        th_static[4:6] = 1e-9
+        p_static = ev.predict([base], [th_static])
+        if p_static is not None:
+            dyn_part = {ch: pred0[ch] - p_static[ch] for ch in CHANNELS}
+            velocity = np.gradient(pred0["sinkage_m"], data.dt)
+    say("diagnosing the residuals (spectra, trends, steps, state dependence)")
+    diag0 = diagnose(data, ev.residuals(pred0), ev.used, dyn_part, velocity)
+    cands = build_candidates(data, diag0, ev)
+    say(f"candidates the diagnosis points to: {', '.join(c.name for c in cands) or 'none'}")
+    chosen, screened = [], []
+    for rnd in range(max_effects):
+        if not cands:
+            break
+        base_cols = ev.columns(fams, thetas, pred, [0])
+        results = []
+        for cand in cands:
+            say(f"  round {rnd + 1}: fitting {cand.name} ({cand.kind}) on the train part")
+            try:
+                th_try, lin = _screen(ev, fams, thetas, pred, base_cols, cand)
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                say(f"    skipped ({exc})")
+                continue
+            k = k_cur + _n_scored_params(cand)
+            H = ev.criterion(lin, ev.test, k)
+            cost_tr = ev.weighted_cost(lin, ev.train)
+            results.append((H, cand, th_try, cost_tr, k))
+        # within a group (step times, knot spacings) keep the one best on the *train* part
+        best_in_group = {}
+        for r in results:
+            g = getattr(r[1], "group", r[1].key)
+            if g not in best_in_group or r[3] < best_in_group[g][3]:
+                best_in_group[g] = r
+        results = sorted(best_in_group.values(), key=lambda r: r[0])
+        for H, cand, th_try, _, k in results:
+            screened.append({"round": rnd + 1, "name": cand.name, "kind": cand.kind,
+                             "delta_H_linearised": H - H_cur,
+                             "rms_held_out_linearised": None})
+        if not results or results[0][0] > H_cur - DELTA_H:
+            break
+        H, cand, th_try, _, k = results[0]
+        fams2 = fams + [cand]
+        say(f"  refitting with {cand.name} (whole simulations)")
+        if cand.holdout_refit:
+            p_full = ev.predict(fams2, th_try)
+            th_full = th_try
+            if p_full is not None:
+                th_full, p_full = ev.gauss_newton(fams2, th_try, [0], ev.train, iters=1, pred=p_full)
+        else:
+            free = [0] + [i for i, f in enumerate(fams2) if i > 0 and not f.holdout_refit]
+            try:
+                th_full, p_full = ev.gauss_newton(fams2, th_try, free, ev.train,
+                                                  iters=polish_iters + (1 if cand.kind == "friction" else 0))
+            except ValueError:
+                p_full = None
+        if p_full is None:
+            break
+        H_full = ev.criterion(p_full, ev.test, k)
+        if H_full > H_cur - DELTA_H:
+            say(f"  {cand.name} not confirmed by the whole-simulation refit (dH = {H_full - H_cur:.1f})")
+            cands = [c for c in cands if c is not cand]
+            continue
+        chosen.append({"family": cand, "delta_H": H_full - H_cur})
+        fams, thetas, pred, H_cur, k_cur = fams2, th_full, p_full, H_full, k
+        g = getattr(cand, "group", cand.key)
+        cands = [c for c in cands if c is not cand and getattr(c, "group", c.key) != g]
+        say(f"  kept {cand.name}: held-out criterion {H_full - H0:+.1f} vs the declared model")
+    rms_before = ev.rms(pred0, ev.test)
+    rms_after = ev.rms(pred, ev.test)
+    diag1 = diagnose(data, ev.residuals(pred), ev.used) if chosen else diag0
+    effects = []
+    for c, th in zip(fams[1:], thetas[1:]):
+        d = c.describe(th, data)
+        d["delta_criterion"] = next(x["delta_H"] for x in chosen if x["family"] is c)
+        effects.append(d)
+    return {
+        "source": data.source,
+        "effects": effects,
+        "rms_before": rms_before,
+        "rms_after": rms_after,
+        "conclusion": ("no significant unexplained effect" if not effects else
+                       "found: " + ", ".join(f"{e['name']} ({e['kind']})" for e in effects)),
+        "declared_model": {"dynamic": bool(data.declared.dynamic.enabled),
+                           "wheel": ("grousers %d x %g mm" % (data.declared.wheel.grouser_count,
+                                                             data.declared.wheel.grouser_height_m * 1e3)
+                                     if data.declared.wheel.has_grousers else "smooth"),
+                           "fitted": base.soil_summary(th_base),
+                           "fitted_with_effects": base.soil_summary(thetas[0])},
+        "split": {"train_s": [settle_s, ev.split_s], "held_out_s": [ev.split_s, float(ev.t_rel[-1])],
+                  "n_eff_held_out": ev.n_eff_test},
+        "criterion": {"H_declared": H0, "H_final": H_cur, "threshold": DELTA_H},
+        "screened": screened,
+        "diagnosis_before": diag0.as_dict(),
+        "diagnosis_after": diag1.as_dict(),
+        "simulations": ev.n_sims,
+        "wall_s": time.perf_counter() - t_start,
+        "_internal": {"ev": ev, "pred_before": pred0, "pred_after": pred, "diag_before": diag0,
+                      "diag_after": diag1},
+    }
