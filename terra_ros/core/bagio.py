@@ -443,7 +443,11 @@ def _open_reader(p: Path):
         reader = Reader(p)
         reader.open()
     except Exception as exc:      # ReaderError, YAML/metadata errors, OSError
-        raise BagError(f"{p}: unreadable bag ({_one_line(exc)})") from None
+        detail = _one_line(exc)
+        what = "unreadable bag"
+        if any(k in detail.lower() for k in ("magic", "truncated", "empty", "index-sized")):
+            what = "truncated or corrupt MCAP file"
+        raise BagError(f"{p}: {what} ({detail})") from None
     return reader
 
 

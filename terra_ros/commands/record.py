@@ -1,0 +1,275 @@
+"""`terra-ros record`: write a contract bag straight from the virtual testbed (no DDS).
+
+The bag carries the four measurement topics, /testbed/config (what the experimenter knows:
+the preset's soil as ``soil_prior``, the slip schedule if any) and the simulated truth under
+/sim/: the full simulation configuration, the seed, the effects, the steady-state means of
+the dynamic term (amplitude_Pa, omega_rad_s) per operating point, and per-sample truth
+(/sim/samples).  :func:`make_bag` is the reusable core (scripts/make_bundled_bags.py).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..core import bagio
+from ..core.config import (ConfigError, SoilParams, TestbedConfig, config_to_dict,
+                           contract_config_dict, load_config, validate)
+from ..core.testbed import SampleBlock, VirtualTestbed
+
+
+def add_parser(sub):
+    p = sub.add_parser("record", help="write a contract bag from the virtual testbed (no DDS)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--config", required=True, help="preset YAML (see config/)")
+    p.add_argument("--out", required=True, metavar="DIR", help="bag directory to create")
+    p.add_argument("--force", action="store_true", help="replace an existing bag at --out")
+    p.add_argument("--load", type=float, help="normal load W [N]")
+    p.add_argument("--slip", type=float, help="slip ratio i in [0, 1)")
+    p.add_argument("--eta", type=float, help="rear sinkage ratio eta")
+    p.add_argument("--duration", type=float,
+                   help="simulated time [s] (default: preset, or steps x --step-every)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--sensor", action=argparse.BooleanOptionalAction, default=True,
+                   help="sensor model: noise + the thesis' 5 Hz Butterworth (default: on)")
+    p.add_argument("--undeclared-dynamic", action="store_true",
+                   help="simulate the dynamic term but declare the classic model "
+                        "(dynamic.enabled: false in /testbed/config)")
+    p.add_argument("--slip-steps", metavar="I1,I2,...",
+                   help="slip schedule: one slip per segment of --step-every seconds")
+    p.add_argument("--step-every", type=float, metavar="S", help="segment length of --slip-steps [s]")
+    p.add_argument("--soil", metavar="KEY=VAL,...",
+                   help="simulate with other soil parameters, e.g. kphi_prime=55,phi_deg=33 "
+                        "(the declared soil_prior stays the preset's unless --declare-soil)")
+    p.add_argument("--declare-soil", action="store_true",
+                   help="declare the --soil values as soil_prior (default: the preset's)")
+    p.add_argument("--settle", type=float, default=0.0, metavar="S",
+                   help="simulate S seconds first and drop them (stamps keep simulated time)")
+    p.add_argument("--log-rate", type=float, metavar="HZ",
+                   help="keep every k-th sample (sample_rate_Hz / HZ must be an integer); "
+                        "the declared sample_rate_Hz becomes HZ")
+    p.add_argument("--model", choices=("thesis", "augmented"), default="thesis",
+                   help="thesis model (default) or with the effect found in the published data")
+    p.add_argument("--no-truth-samples", action="store_true",
+                   help="omit the per-sample truth (/sim/samples); /sim/truth is always written")
+    return p
+
+
+# -- argument parsing helpers ---------------------------------------------------------------
+def parse_float_list(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ConfigError(f"{what}: empty list")
+    return vals
+
+
+def parse_soil(text: str) -> dict:
+    known = {f.name for f in dataclasses.fields(SoilParams)}
+    out = {}
+    for item in text.split(","):
+        if not item.strip():
+            continue
+        key, sep, val = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ConfigError(f"--soil: expected KEY=VALUE, got {item!r}")
+        if key not in known:
+            raise ConfigError(f"--soil: unknown soil parameter '{key}' (known: {', '.join(sorted(known))})")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            raise ConfigError(f"--soil: {key} must be a number, got {val!r}") from None
+    return out
+
+
+def with_soil(cfg: TestbedConfig, soil: dict) -> TestbedConfig:
+    out = replace(cfg, soil=replace(cfg.soil, **soil)) if soil else cfg
+    validate(out)
+    return out
+
+
+# -- the reusable core ------------------------------------------------------------------------
+class _Progress:
+    def __init__(self, label: str, total_s: float, enabled: bool):
+        self.label, self.total, self.enabled = label, total_s, enabled
+        self.t0 = self.last = time.perf_counter()
+
+    def __call__(self, done_s: float) -> None:
+        now = time.perf_counter()
+        if self.enabled and (now - self.last > 1.0 or done_s >= self.total):
+            print(f"{self.label}: simulated {done_s:.1f}/{self.total:.1f} s "
+                  f"({now - self.t0:.1f} s wall)", file=sys.stderr, flush=True)
+            self.last = now
+
+
+def simulate_schedule(cfg: TestbedConfig, duration_s: float, *, seed: int = 0, effects=(),
+                      schedule=None, progress=None) -> tuple[SampleBlock, list]:
+    """Run the testbed; ``schedule`` is a list of (t_start_s, slip) applied with set_slip.
+
+    Returns the block and the segments [(t0, t1, slip)] of constant slip.
+    """
+    fs = cfg.run.sample_rate_Hz
+    n_total = int(round(duration_s * fs))
+    if n_total < 2:
+        raise ConfigError(f"duration {duration_s:g} s gives fewer than two samples at {fs:g} Hz")
+    tb = VirtualTestbed(cfg, seed=seed, effects=effects)
+    changes = sorted(schedule or [(0.0, cfg.run.slip)])
+    bounds = [int(round(t * fs)) for t, _ in changes] + [n_total]
+    blocks, segments = [], []
+    for (t_start, slip), k0, k1 in zip(changes, bounds[:-1], bounds[1:]):
+        k0, k1 = max(k0, 0), min(k1, n_total)
+        if k1 <= k0:
+            continue
+        if not math.isclose(slip, tb.slip):
+            tb.set_slip(slip)
+        k = k0
+        while k < k1:
+            m = min(k1 - k, int(fs))            # one simulated second per block
+            blocks.append(tb.advance(m))
+            k += m
+            if progress:
+                progress(k / fs)
+        segments.append((k0 / fs, k1 / fs, float(slip)))
+    return SampleBlock.concatenate(blocks), segments
+
+
+def _steady_means(block: SampleBlock, segments, settle_s: float) -> list[dict]:
+    out = []
+    for t0, t1, slip in segments:
+        # steady state: after the settle time, and the second half of each segment
+        lo = max(t0 + 0.5 * (t1 - t0), settle_s)
+        m = (block.t_s >= lo) & (block.t_s < t1)
+        if m.sum() < 2:
+            continue
+        out.append({"t0_s": float(lo), "t1_s": float(t1), "slip": slip,
+                    "amplitude_Pa": float(np.mean(block.amplitude_Pa[m])),
+                    "amplitude_Pa_rms": float(np.sqrt(np.mean(block.amplitude_Pa[m] ** 2))),
+                    "omega_rad_s": float(np.mean(block.omega_rad_s[m])),
+                    "normal_load_N": float(np.mean(block.normal_load_N[m]))})
+    return out
+
+
+def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: int = 0,
+             effects=(), effects_names=(), declared_cfg: TestbedConfig | None = None,
+             declare_dynamic: bool = True, slip_steps=None, step_every_s: float | None = None,
+             settle_s: float = 0.0, decimate: int = 1, truth_samples: bool = True,
+             overwrite: bool = False, compression_level: int | None = None,
+             extra_truth: dict | None = None, progress: bool = False) -> dict:
+    """Simulate ``cfg`` and write a contract bag at ``out``; returns a summary dict.
+
+    ``declared_cfg`` is what /testbed/config declares (default ``cfg``; e.g. the preset's
+    soil when ``cfg`` has other soil).  ``settle_s`` of simulated time are dropped; with
+    ``decimate`` k only every k-th sample is kept (the declared sample rate is divided by k).
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise bagio.BagError(f"{out} exists already (not overwriting; use --force)")
+    schedule = None
+    if slip_steps:
+        if not step_every_s or step_every_s <= 0:
+            raise ConfigError("--slip-steps needs --step-every S > 0")
+        for s in slip_steps:
+            if not 0.0 <= s < 1.0:
+                raise ConfigError(f"--slip-steps: slip {s:g} must be in [0, 1)")
+        cfg = cfg.with_overrides(slip=slip_steps[0])
+        schedule = [(settle_s + k * step_every_s if k else 0.0, s) for k, s in enumerate(slip_steps)]
+        if duration_s is None:
+            duration_s = len(slip_steps) * step_every_s
+    if duration_s is None:
+        duration_s = cfg.run.duration_s
+    if duration_s <= 0 or not math.isfinite(duration_s):
+        raise ConfigError(f"--duration must be > 0 (got {duration_s!r})")
+    if settle_s < 0 or not math.isfinite(settle_s):
+        raise ConfigError(f"--settle must be >= 0 (got {settle_s!r})")
+    decimate = int(decimate)
+    if decimate < 1:
+        raise ConfigError("decimation factor must be >= 1")
+    total = settle_s + duration_s
+    label = f"record {out.name}"
+    t_wall = time.perf_counter()
+    block, segments = simulate_schedule(cfg, total, seed=seed, effects=effects, schedule=schedule,
+                                        progress=_Progress(label, total, progress))
+    sim_wall = time.perf_counter() - t_wall
+    means = _steady_means(block, segments, settle_s)
+    keep = block.t_s >= settle_s - 0.5 / cfg.run.sample_rate_Hz
+    block = block.slice(np.flatnonzero(keep)[::decimate])
+    if len(block) < 2:
+        raise ConfigError("nothing left to record after --settle and decimation")
+
+    decl = declared_cfg or cfg
+    declared = contract_config_dict(decl.with_overrides(slip=cfg.run.slip), declare_dynamic=declare_dynamic)
+    declared["run"]["sample_rate_Hz"] = cfg.run.sample_rate_Hz / decimate
+    if schedule:
+        declared["run"]["slip_schedule"] = [[float(t), float(s)] for t, s in schedule]
+    truth = {
+        "note": "simulated by terra_ros' virtual testbed (Irani 2011 model); not measured",
+        "simulation": config_to_dict(cfg),
+        "seed": seed,
+        "effects": list(effects_names),
+        "declared_dynamic": bool(declare_dynamic),
+        "simulated_sample_rate_Hz": cfg.run.sample_rate_Hz,
+        "decimation": decimate,
+        "settle_dropped_s": float(settle_s),
+        "segments": [{"t0_s": a, "t1_s": b, "slip": s} for a, b, s in segments],
+        "steady_state": means,
+        "amplitude_Pa": float(np.mean([m["amplitude_Pa"] for m in means])) if means else None,
+        "omega_rad_s": float(np.mean([m["omega_rad_s"] for m in means])) if means else None,
+    }
+    if extra_truth:
+        truth.update(extra_truth)
+    if progress:
+        print(f"{label}: writing {len(block)} samples", file=sys.stderr, flush=True)
+    t_wall = time.perf_counter()
+    bagio.write_bag(out, block, declared, truth=truth, overwrite=overwrite,
+                    truth_samples=truth_samples, compression_level=compression_level)
+    write_wall = time.perf_counter() - t_wall
+    return {"path": str(out), "samples": len(block), "duration_s": float(block.t_s[-1] - block.t_s[0]),
+            "size_bytes": bagio.bag_size_bytes(out), "sim_wall_s": sim_wall,
+            "write_wall_s": write_wall, "truth": truth, "declared": declared}
+
+
+def run(args) -> int:
+    cfg = load_config(args.config).with_overrides(load_N=args.load, slip=args.slip, eta=args.eta)
+    cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=bool(args.sensor)))
+    declared_cfg = cfg
+    soil = parse_soil(args.soil) if args.soil else {}
+    cfg = with_soil(cfg, soil)
+    if args.declare_soil:
+        declared_cfg = cfg
+    steps = parse_float_list(args.slip_steps, "--slip-steps") if args.slip_steps else None
+    if args.step_every is not None and not steps:
+        raise ConfigError("--step-every needs --slip-steps")
+    decimate = 1
+    if args.log_rate is not None:
+        ratio = cfg.run.sample_rate_Hz / args.log_rate if args.log_rate > 0 else float("nan")
+        if not (ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
+            raise ConfigError(f"--log-rate {args.log_rate:g}: sample_rate_Hz "
+                              f"{cfg.run.sample_rate_Hz:g} must be an integer multiple of it")
+        decimate = int(round(ratio))
+    effects, names = (), ()
+    if args.model == "augmented":
+        try:
+            from ..core.augmented import augmented_effects
+        except ImportError:
+            raise ConfigError("--model augmented: terra_ros.core.augmented is not available") from None
+        effects = augmented_effects(cfg)
+        names = tuple(getattr(e, "name", type(e).__name__) for e in effects)
+    summary = make_bag(cfg, args.out, duration_s=args.duration, seed=args.seed, effects=effects,
+                       effects_names=names, declared_cfg=declared_cfg,
+                       declare_dynamic=not args.undeclared_dynamic, slip_steps=steps,
+                       step_every_s=args.step_every, settle_s=args.settle, decimate=decimate,
+                       truth_samples=not args.no_truth_samples, overwrite=args.force,
+                       progress=True)
+    print(f"wrote {summary['path']}: {summary['samples']} samples x 4 topics, "
+          f"{summary['duration_s']:.2f} s, {summary['size_bytes'] / 1e6:.2f} MB "
+          f"(simulated in {summary['sim_wall_s']:.2f} s, written in {summary['write_wall_s']:.2f} s)")
+    return 0
