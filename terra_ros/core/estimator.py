@@ -84,7 +84,7 @@ DIM_X = 6
 class EstimatorParams:
     """Tuning of the estimator (``config/estimator.yaml``); SI units, stds are 1 sigma."""
 
-    update_rate_Hz: float = 50.0           # filter updates (samples are block-averaged)
+    update_rate_Hz: float = 25.0           # filter updates (samples are block-averaged)
     # priors around the declared soil_prior / declared dynamic model
     kphi_prior_rel_std: float = 0.5        # std of ln k'phi
     phi_prior_std_deg: float = 5.0
@@ -399,6 +399,9 @@ class OnlineEstimator:
         fs = cfg.run.sample_rate_Hz
         self.block_n = max(1, int(round(fs / self.params.update_rate_Hz)))
         self._proc = _Processing(cfg, self.block_n)
+        self._r = cfg.wheel.radius_m
+        self._zmax = 0.999 * cfg.wheel.radius_m / max(cfg.contact.eta, 1.0)
+        self._t0_block = 0.0
         p = self.params
         dt_u = self.block_n / fs
         # R per update: white noise averaged over the update interval (PSD matched, the
@@ -510,32 +513,33 @@ class OnlineEstimator:
         return UpdateResult(False, why, False, False)
 
     def _ingest(self, t, z, dp, fz, tq, ang, ww, v) -> UpdateResult:
-        # finite check (NaN fails every comparison; inf fails the bound)
-        for val in (t, z, dp, fz, tq, ang, ww, v):
-            if not (-1e300 < val < 1e300):
-                return self._reject("non-finite value in sample", "non-finite")
+        total = t + z + dp + fz + tq + ang + ww + v
+        if total - total != 0.0:            # NaN or inf anywhere (an inf makes inf - inf NaN)
+            return self._reject("non-finite value in sample", "non-finite")
         reset = False
         last = self._last_t
-        if last is not None:
-            if t <= last:
-                if last - t > self.params.reset_jump_s:
-                    self.reset()
-                    self.resets += 1
-                    reset = True
-                    last = None
-                else:
-                    return self._reject(f"out of order (stamp {t:.6f} s <= last {last:.6f} s)",
-                                        "out of order")
-        r = self._cfg.wheel.radius_m
-        if not ww * r > 1e-9:
+        if last is not None and t <= last:
+            if last - t > self.params.reset_jump_s:
+                # the stamps jumped back: a bag restarted or the source was reset
+                keep = dict(self.rejected)
+                self.reset()
+                self.rejected = keep
+                self.resets += 1
+                reset = True
+                last = None
+            else:
+                return self._reject(f"out of order (stamp {t:.6f} s <= last {last:.6f} s)",
+                                    "out of order")
+        wr = ww * self._r
+        if not wr > 1e-9:
             return self._reject("wheel not turning: slip undefined (Eq. 3.17)", "wheel stopped")
-        if not 0.0 < z < 0.999 * r / max(self._cfg.contact.eta, 1.0):
+        if not 0.0 < z < self._zmax:
             return self._reject(f"sinkage {z:.4g} m outside the model's domain", "sinkage domain")
         self._last_sample_wall = time.monotonic()
         if last is not None:
             gap = t - last
             if gap > self.params.reset_jump_s:
-                # data gap: close the block, the ripple phase is lost -> re-open it
+                # data gap: close the block; the ripple phase is lost -> re-open it
                 self._flush_acc()
                 self._X += v * gap
                 self._reopen_oscillation(full_wavenumber=False, phase_only=True)
@@ -544,13 +548,14 @@ class OnlineEstimator:
         self._last_t = t
         self._last_v = v
         a = self._acc
-        a[0] += t; a[1] += z; a[2] += dp; a[3] += fz; a[4] += tq
+        if self._acc_n == 0:
+            self._t0_block = t
+        a[0] += t - self._t0_block; a[1] += z; a[2] += dp; a[3] += fz; a[4] += tq
         a[5] += ang; a[6] += ww; a[7] += v; a[8] += self._X
-        a[9] += self._processed_slip((ww * r - v) / (ww * r))
+        a[9] += self._processed_slip((wr - v) / wr)
         self._acc_n += 1
         if self._acc_n >= self.block_n:
-            new = self._process_block()
-            return UpdateResult(True, None, reset, new)
+            return UpdateResult(True, None, reset, self._process_block())
         return UpdateResult(True, None, reset, False)
 
     def _processed_slip(self, slip: float) -> float:
@@ -584,6 +589,7 @@ class OnlineEstimator:
         a = [v / n for v in self._acc]
         self._flush_acc()
         t, z, dp, fz, tq, ang, ww, v, X, slip = a
+        t += self._t0_block
         r = self._cfg.wheel.radius_m
         if not -0.5 < slip < 0.999:
             self.rejected["slip range"] = self.rejected.get("slip range", 0) + 1

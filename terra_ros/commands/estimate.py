@@ -1,0 +1,149 @@
+"""`terra-ros estimate BAG`: run the online estimator over a contract bag, without DDS.
+
+The same :class:`terra_ros.core.estimator.OnlineEstimator` the ROS node wraps, fed from the
+bag's arrays (:func:`terra_ros.core.bagio.read_bag`).  Estimation reads the measurement
+topics and /testbed/config only; /sim/ ground truth is used for the plot (engineer's eyes).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+
+from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, estimate_arrays
+
+#: the estimates printed and written (the ones with a unit in ESTIMATE_UNITS)
+NAMES = tuple(ESTIMATE_UNITS)
+
+
+def add_parser(sub):
+    p = sub.add_parser("estimate", help="estimate soil and dynamic-term parameters from a bag")
+    p.add_argument("bag", metavar="BAG", help="contract bag directory (rosbag2 MCAP)")
+    p.add_argument("--params", metavar="FILE", help="estimator parameters YAML "
+                   "(default: built-in defaults = config/estimator.yaml)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--csv", metavar="FILE", help="write the estimate history (10 Hz) as CSV")
+    p.add_argument("--plot", metavar="PNG", help="draw the estimates with +-2 sigma bands")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    return p
+
+
+class _Progress:
+    """A one-line progress bar on stderr for long bags (only when stderr is a terminal)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or total < 50_000:
+            return
+        pct = int(100 * done / total)
+        if pct != self.last:
+            self.last = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\restimating [{bar:<25}] {pct:3d}%")
+            if done >= total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def run(args) -> int:
+    from ..cli import CommandError
+    from ..core.bagio import read_bag
+
+    params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
+    bag = read_bag(args.bag)
+    if len(bag) < 2:
+        raise CommandError(f"{args.bag}: the bag holds {len(bag)} samples, nothing to estimate")
+    t0 = time.perf_counter()
+    final, history = estimate_arrays(bag.config, bag, params, progress=_Progress(not args.no_progress))
+    wall = time.perf_counter() - t0
+    if final is None:
+        raise CommandError(f"{args.bag}: no sample was usable (all rejected: non-finite, "
+                           "out of order, or outside the model's domain)")
+    duration = float(bag.t_s[-1] - bag.t_s[0])
+    rtf = duration / wall if wall > 0 else float("inf")
+    out = {"estimates": {n: {"value": final.values[n][0], "std": final.values[n][1],
+                             "unit": ESTIMATE_UNITS[n]} for n in NAMES if n in final.values},
+           "duration_s": duration, "realtime_factor": rtf, "samples": len(bag),
+           "held": list(final.held), "t_s": final.t_s}
+    if args.csv:
+        write_csv(history, args.csv)
+    if args.plot:
+        plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.bag}: {len(bag)} samples, {duration:.2f} s, "
+              f"estimated at {rtf:.0f}x real time")
+        for n, e in out["estimates"].items():
+            print(f"  {n:<14} {e['value']:12.5g} +- {e['std']:<10.3g} {e['unit']}")
+        if final.held:
+            print(f"  held near prior (not separable at the slips in this bag): "
+                  f"{', '.join(final.held)}")
+        if args.csv:
+            print(f"csv: {args.csv}")
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0
+
+
+def write_csv(history, path) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s"] + [f"{n}{suffix}" for n in NAMES for suffix in ("", "_std")])
+        for e in history:
+            row = [f"{e.t_s:.6f}"]
+            for n in NAMES:
+                v, s = e.values.get(n, (math.nan, math.nan))
+                row += [repr(float(v)), repr(float(s))]
+            w.writerow(row)
+
+
+def _truth(bag) -> dict:
+    """Whatever ground truth the bag carries (/sim/), keyed like the estimates."""
+    out: dict = {}
+    doc = bag.truth or {}
+    soil = doc.get("soil") if isinstance(doc, dict) else None
+    if isinstance(soil, dict):
+        for n in ("kphi_prime", "phi_deg", "K_m"):
+            if isinstance(soil.get(n), (int, float)):
+                out[n] = float(soil[n])
+    ts = bag.truth_samples or {}
+    if ts.get("amplitude_Pa") is not None:
+        out["amplitude_Pa"] = ("series", bag.t_s, ts["amplitude_Pa"])
+    if ts.get("omega_rad_s") is not None:
+        out["omega_rad_s"] = ("series", bag.t_s, ts["omega_rad_s"])
+    return out
+
+
+def plot_history(history, path, truth=None, title="") -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = ("kphi_prime", "phi_deg", "K_m", "amplitude_Pa", "omega_rad_s", "phase_rad")
+    t = np.array([e.t_s for e in history])
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 11), sharex=True)
+    for ax, n in zip(axes, names):
+        v = np.array([e.values[n][0] for e in history])
+        s = np.array([e.values[n][1] for e in history])
+        ax.plot(t, v, lw=1.2, label="estimate")
+        ax.fill_between(t, v - 2 * s, v + 2 * s, alpha=0.25, label="+-2 sigma")
+        tr = (truth or {}).get(n)
+        if isinstance(tr, float):
+            ax.axhline(tr, color="k", ls="--", lw=1, label="truth (/sim/)")
+        elif isinstance(tr, tuple):
+            ax.plot(tr[1], tr[2], color="k", ls="--", lw=0.8, label="truth (/sim/)")
+        ax.set_ylabel(f"{n}\n[{ESTIMATE_UNITS[n]}]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"terra-ros estimate: {title}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
