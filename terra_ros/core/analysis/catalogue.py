@@ -131,7 +131,7 @@ class StepFamily(Family):
 
     def describe(self, theta, data):
         return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
-                "parameters": {"at_s": self.at_s + float(data.t_s[0]) - float(data.t_s[0]),
+                "parameters": {"at_s": self.at_s,
                                "at_stamp_s": self.at_s + float(data.t_s[0]),
                                "ratio": 1.0 + float(theta[0])},
                 "evidence": self.evidence}

@@ -138,11 +138,14 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
         cand = np.where(band[1:-1] & (ratio[1:-1] > PEAK_RATIO) & (psd[1:-1] >= psd[:-2])
                         & (psd[1:-1] >= psd[2:]))[0] + 1
         cand = sorted(cand, key=lambda i: -ratio[i])
-        taken = []
+        taken, taken_psd = [], []
         for i in cand:
-            if any(abs(om[i] - o) < 2 * resol for o in taken):
+            # the same peak, or a window side lobe of a much stronger one
+            if any(abs(om[i] - o) < 2 * resol or (abs(om[i] - o) < 6 * resol and psd[i] < 1e-2 * q)
+                   for o, q in zip(taken, taken_psd)):
                 continue
             taken.append(om[i])
+            taken_psd.append(psd[i])
             matches = [(lab, f) for lab, f in freqs
                        if abs(om[i] - f) < max(1.5 * resol, 0.03 * f)]
             matches.sort(key=lambda m: abs(om[i] - m[1]))

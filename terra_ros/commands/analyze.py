@@ -1,0 +1,98 @@
+"""`terra-ros analyze BAG...`: fit the declared model to a bag, diagnose the residuals,
+find and fit the effects the declaration lacks, and report before/after (issue 5).
+
+Progress goes to stderr; ``--json`` prints the result (one object per bag; a list when
+several bags are given) to stdout; ``--report DIR`` writes report.md, report.json and
+residuals/spectra PNGs (DIR/<bag name>/ when several bags are given).
+"""
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+
+def add_parser(sub):
+    p = sub.add_parser("analyze", help="find effects a bag holds that its /testbed/config "
+                       "does not declare (residuals, spectra, candidate effects, report)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("bags", nargs="+", metavar="BAG", help="contract bag directory")
+    p.add_argument("--report", metavar="DIR", help="write report.md/report.json/PNGs here")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument("--declared-model", choices=("as-declared", "classic"), default="as-declared",
+                   help="'classic': analyse against the model without the oscillation term "
+                        "(dynamic.enabled false), whatever the bag declares")
+    p.add_argument("--holdout", type=float, default=0.4, metavar="F",
+                   help="fraction of the run (after settling) held out for scoring (default 0.4)")
+    p.add_argument("--settle", type=float, default=1.0, metavar="S",
+                   help="seconds at the start left out of fits and scores (default 1)")
+    p.add_argument("--max-effects", type=int, default=3, metavar="N",
+                   help="at most N effects (default 3)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def run(args) -> int:
+    from ..cli import CommandError
+    from ..core import bagio
+    from ..core.analysis import AnalysisError, RunData, analyze, to_json, write_report
+
+    if not 0.1 <= args.holdout <= 0.8:
+        raise CommandError(f"--holdout must be between 0.1 and 0.8 (got {args.holdout:g})")
+    if args.settle < 0:
+        raise CommandError(f"--settle must be >= 0 (got {args.settle:g})")
+    if args.max_effects < 0:
+        raise CommandError(f"--max-effects must be >= 0 (got {args.max_effects})")
+    t0 = time.perf_counter()
+
+    def say(msg):
+        if not args.quiet:
+            print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    results = []
+    command = "terra-ros analyze " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
+        if len(sys.argv) > 2 and sys.argv[1] == "analyze" else None
+    for path in args.bags:
+        say(f"reading {path}")
+        try:
+            bag = bagio.read_bag(path, sim=False)      # never /sim/
+            data = RunData.from_bag(bag, source=path)
+            if args.declared_model == "classic":
+                d = data.declared
+                data.declared = replace(d, dynamic=replace(d.dynamic, enabled=False))
+            res = analyze(data, settle_s=args.settle, holdout=args.holdout,
+                          max_effects=args.max_effects, progress=say)
+        except AnalysisError as exc:
+            raise CommandError(str(exc)) from None
+        except ValueError as exc:
+            if isinstance(exc, bagio.BagError):
+                raise
+            raise CommandError(f"{path}: {exc}") from None
+        res["declared_model"]["analysed_as"] = args.declared_model
+        if args.report:
+            out = Path(args.report) if len(args.bags) == 1 else Path(args.report) / Path(path).name
+            md = write_report(res, out, command)
+            say(f"report: {md}")
+        say(f"{path}: {res['conclusion']}")
+        results.append(to_json(res))
+        if not args.json:
+            _print_summary(results[-1])
+    if args.json:
+        print(json.dumps(results[0] if len(results) == 1 else results, indent=1))
+    return 0
+
+
+def _print_summary(j):
+    from ..core.analysis.report import UNITS
+    print(f"{j['source']}: {j['conclusion']}")
+    for e in j["effects"]:
+        fr = "" if e["frequency_rad_s"] is None else f" at {e['frequency_rad_s']:.4g} rad/s"
+        print(f"  {e['name']} [{e['kind']}]{fr}: " + ", ".join(
+            f"{k}={v:.4g}" if isinstance(v, (int, float)) else f"{k}={v}"
+            for k, v in e["parameters"].items()))
+    print("  held-out RMS        before        after")
+    for ch, (f, u) in UNITS.items():
+        print(f"  {ch:<16} {j['rms_before'][ch] * f:12.5g} {j['rms_after'][ch] * f:12.5g}  {u}")

@@ -1,0 +1,179 @@
+"""Report of an analysis: JSON (the issue's schema plus context), Markdown and PNG plots."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..testbed import CHANNELS
+
+UNITS = {"sinkage_m": (1e3, "mm"), "drawbar_pull_N": (1.0, "N"),
+         "normal_force_N": (1.0, "N"), "torque_Nm": (1.0, "N m")}
+
+
+def to_json(result: dict) -> dict:
+    """The JSON document: {"effects", "rms_before", "rms_after", ...} without internals."""
+    out = {k: v for k, v in result.items() if not k.startswith("_")}
+    return json.loads(json.dumps(out, default=_plain))
+
+
+def _plain(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _fmt(v, ch):
+    f, u = UNITS[ch]
+    return f"{v * f:.4g} {u}"
+
+
+def plot_residuals(result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = result["_internal"]
+    ev = it["ev"]
+    t = ev.t_rel
+    fig, axes = plt.subplots(4, 1, figsize=(8, 6.4), sharex=True)
+    for ax, ch in zip(axes, CHANNELS):
+        f, u = UNITS[ch]
+        m = ev.used
+        rb = (ev.meas[ch] - it["pred_before"][ch]) * f
+        ra = (ev.meas[ch] - it["pred_after"][ch]) * f
+        ax.plot(t[m], rb[m], color="0.6", lw=0.7, label="declared model")
+        if result["effects"]:
+            ax.plot(t[m], ra[m], color="C3", lw=0.7, label="with the effects found")
+        ax.axvline(ev.split_s, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(f"{ch.rsplit('_', 1)[0]}\n[{u}]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper left")
+    axes[0].set_title("residuals (measured - model); dashed: start of the held-out part", fontsize=9)
+    axes[-1].set_xlabel("time [s]", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
+
+
+def plot_spectra(result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = result["_internal"]
+    db, da = it["diag_before"], it["diag_after"]
+    fig, axes = plt.subplots(4, 1, figsize=(8, 6.4), sharex=True)
+    om_hi = 0.0
+    for ax, ch in zip(axes, CHANNELS):
+        om, psd, floor = db.spectra[ch]
+        f, u = UNITS[ch]
+        band = om > 0
+        top = 2 * np.pi * 8.0
+        sel = band & (om < top)
+        om_hi = max(om_hi, top)
+        ax.semilogy(om[sel], psd[sel] * f * f, color="0.6", lw=0.7, label="declared model")
+        ax.semilogy(om[sel], floor[sel] * f * f, color="0.3", lw=0.6, ls=":", label="noise floor")
+        if result["effects"]:
+            om2, psd2, _ = da.spectra[ch]
+            sel2 = (om2 > 0) & (om2 < top)
+            ax.semilogy(om2[sel2], psd2[sel2] * f * f, color="C3", lw=0.7, label="with the effects found")
+        for lab, w in db.run_frequencies:
+            if w < top:
+                ax.axvline(w, color="C0", lw=0.5, alpha=0.5)
+        for p in db.peaks:
+            if p.channel == ch:
+                ax.plot([p.frequency_rad_s], [np.interp(p.frequency_rad_s, om, psd) * f * f], "v",
+                        color="C1", ms=5)
+        ax.set_ylabel(f"{ch.rsplit('_', 1)[0]}\n[{u}^2]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[0].set_title("residual periodograms; blue lines: the run's own frequencies, "
+                      "triangles: significant peaks", fontsize=9)
+    axes[-1].set_xlabel("frequency [rad/s]", fontsize=8)
+    axes[-1].set_xlim(0, om_hi)
+    fig.tight_layout()
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
+
+
+def markdown(result: dict, figures: dict | None = None, command: str | None = None) -> str:
+    j = to_json(result)
+    L = [f"# Analysis of `{j['source']}`", ""]
+    if command:
+        L += ["```", command, "```", ""]
+    dm = j["declared_model"]
+    L += [f"Declared model: {'thesis dynamic model' if dm['dynamic'] else 'classic model (no oscillation term)'}, "
+          f"{dm['wheel']} wheel. Train {j['split']['train_s'][0]:.1f}-{j['split']['train_s'][1]:.2f} s, "
+          f"held-out {j['split']['held_out_s'][0]:.2f}-{j['split']['held_out_s'][1]:.2f} s "
+          f"(~{j['split']['n_eff_held_out']:.0f} effective samples per channel).", ""]
+    fit = dm["fitted"]
+    L += ["Fitted soil constants (declared model, train part): " + ", ".join(
+        f"{k} = {v:.4g}" for k, v in fit.items()), ""]
+    L += [f"**Conclusion: {j['conclusion']}.**", ""]
+    if j["effects"]:
+        L += ["| effect | kind | frequency [rad/s] | parameters | held-out criterion change | evidence |",
+              "|---|---|---|---|---|---|"]
+        for e in j["effects"]:
+            fr = "" if e["frequency_rad_s"] is None else f"{e['frequency_rad_s']:.4g}"
+            par = ", ".join(f"{k} = {v:.4g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                            for k, v in e["parameters"].items())
+            L.append(f"| {e['name']} | {e['kind']} | {fr} | {par} | {e['delta_criterion']:.1f} | {e['evidence']} |")
+        L.append("")
+    L += ["| channel | held-out RMS before | after | ratio |", "|---|---|---|---|"]
+    for ch in CHANNELS:
+        b, a = j["rms_before"][ch], j["rms_after"][ch]
+        L.append(f"| {ch} | {_fmt(b, ch)} | {_fmt(a, ch)} | {a / b if b else float('nan'):.3f} |")
+    L.append("")
+    d = j["diagnosis_before"]
+    L += ["## Diagnosis of the declared model's residuals", ""]
+    if d["peaks"]:
+        L += ["| channel | peak [rad/s] | x noise floor | amplitude | matches |", "|---|---|---|---|---|"]
+        for p in d["peaks"]:
+            m = "; ".join(f"{x['law']} ({x['frequency_rad_s']:.4g})" for x in p["matches"]) or "none"
+            L.append(f"| {p['channel']} | {p['frequency_rad_s']:.4g} | {p['ratio_to_floor']:.0f} | "
+                     f"{_fmt(p['amplitude'], p['channel'])} | {m} |")
+        L.append("")
+    else:
+        L += ["No spectral peak above the noise floor.", ""]
+    L += ["| channel | trend t | step t (at s) | low-frequency excess |", "|---|---|---|---|"]
+    for ch in CHANNELS:
+        L.append(f"| {ch} | {d['trend_t'][ch]:.1f} | {d['step_t'][ch]:.1f} ({d['step_time_s'][ch]:.2f}) | "
+                 f"{d['lowfreq_excess'][ch]:.1f} |")
+    L.append("")
+    if d["friction"]:
+        f = d["friction"]
+        L += ["Friction signature: relative error of the model's oscillation amplitude "
+              + ", ".join(f"{ch} {f[ch]['amplitude_ratio_error']:+.2f}" for ch in CHANNELS)
+              + "; correlation with the sign of the rig velocity "
+              + ", ".join(f"{ch} {f[ch]['corr_with_velocity_sign']:+.2f}" for ch in CHANNELS) + ".", ""]
+    if j["screened"]:
+        L += ["## Candidates screened (linearised fit on train, criterion change on held-out)", "",
+              "| round | candidate | kind | dH |", "|---|---|---|---|"]
+        for s in j["screened"]:
+            L.append(f"| {s['round']} | {s['name']} | {s['kind']} | {s['delta_H_linearised']:+.1f} |")
+        L += ["", f"An effect is kept when it lowers the held-out criterion by more than "
+              f"{j['criterion']['threshold']:g} and the whole-simulation refit confirms it.", ""]
+    if figures:
+        L += ["## Figures", ""]
+        for cap, name in figures.items():
+            L += [f"![{cap}]({name})", ""]
+    L += [f"{j['simulations']} simulations, {j['wall_s']:.1f} s.", ""]
+    return "\n".join(L)
+
+
+def write_report(result: dict, out_dir, command: str | None = None) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = {"residuals before and after": "residuals.png", "residual spectra before and after": "spectra.png"}
+    plot_residuals(result, out / "residuals.png")
+    plot_spectra(result, out / "spectra.png")
+    (out / "report.json").write_text(json.dumps(to_json(result), indent=1) + "\n")
+    (out / "report.md").write_text(markdown(result, figs, command))
+    return out / "report.md"
