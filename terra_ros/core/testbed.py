@@ -133,11 +133,13 @@ class _Tables:
         if self.grouser:
             period = 2 * math.pi / cfg.wheel.grouser_count
             self.psi_period = period
-            self.dzg = z_top / (self.NZG - 1)
+            # rows uniform in theta_f (the geometry is smooth in the angle, not in z ~ theta^2)
+            tf_top = float(model.entry_angle(z_top, cfg.wheel.radius_m))
+            self.dtg = tf_top / (self.NZG - 1)
             self.dd = period / (self.NSEG - 1)
-            zg = np.linspace(0.0, z_top, self.NZG)
-            zg[0] = 1e-12
-            tf = model.entry_angle(zg, cfg.wheel.radius_m)
+            tf = np.linspace(0.0, tf_top, self.NZG)
+            tf[0] = 1e-9
+            zg = cfg.wheel.radius_m * (1.0 - np.cos(tf))
             span = tf - model.exit_angle(zg, cfg.wheel.radius_m, cfg.contact.eta)
             self.c_max = int(np.max(span) // period) + 1
             dgrid = np.linspace(0.0, period, self.NSEG)
@@ -179,7 +181,7 @@ class _Tables:
             y = dd / self.dd
             js = np.minimum(y.astype(np.int64), self.NSEG - 2)
             fs = y - js
-            xg = z / self.dzg
+            xg = tfz / self.dtg
             ig = np.clip(xg.astype(np.int64), 0, self.NZG - 2)
             frg = xg - ig
             q = self.q_sums
@@ -329,7 +331,7 @@ class VirtualTestbed:
             period = tb.psi_period
             psi_l = np.mod(ang_half, period).tolist()
             q_flat, nseg, nzg, c_max = tb.q_flat, tb.NSEG, tb.NZG, tb.c_max
-            nseg1, inv_dd, inv_dzg = tb.NSEG - 1, 1.0 / tb.dd, 1.0 / tb.dzg
+            nseg1, inv_dd, inv_dtg = tb.NSEG - 1, 1.0 / tb.dd, 1.0 / tb.dtg
             thf, thr = tb.theta_f, tb.theta_r
         f0z, gz, ag = tb.f0z, tb.gz, tb.a_gamma
         inv_dz = 1.0 / tb.dz
@@ -361,8 +363,10 @@ class VirtualTestbed:
                     if js >= nseg1:
                         js = nseg1 - 1
                     fs = y - js
-                    xg = ze * inv_dzg
+                    xg = tfz * inv_dtg
                     ig = int(xg)
+                    if ig > nzg - 2:
+                        ig = nzg - 2
                     frg = xg - ig
                     base = ((c - 1) * nzg + ig) * nseg + js
                     a00 = q_flat[base]; a01 = q_flat[base + 1]
@@ -480,8 +484,10 @@ class VirtualTestbed:
                                   "zi": {ch: zi0 * getattr(block, ch)[0] for ch in CHANNELS}}
         st = self._sensor_state
         out = {}
-        for ch in CHANNELS:
-            x = getattr(block, ch) + self.rng.normal(0.0, noise[ch], len(block))
+        # one row of draws per sample: the noise does not depend on how the run is blocked
+        draws = self.rng.standard_normal((len(block), len(CHANNELS)))
+        for col, ch in enumerate(CHANNELS):
+            x = getattr(block, ch) + noise[ch] * draws[:, col]
             if sn.filter_enabled:
                 x, st["zi"][ch] = signal.lfilter(st["b"], st["a"], x, zi=st["zi"][ch])
             out[ch] = x
