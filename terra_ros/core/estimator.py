@@ -125,7 +125,7 @@ class EstimatorParams:
     # robustness / health
     reset_jump_s: float = 1.0              # a backwards stamp jump beyond this resets
     silence_s: float = 2.0                 # no samples for this long -> WARN "no data"
-    rejected_warn_window_s: float = 5.0
+    rejected_warn_window_s: float = 5.0    # WARN for this much data after a rejection
     nis_warn: float = 25.0                 # running NIS per channel above this -> WARN
     # sigma points (Van der Merwe)
     alpha: float = 0.5
@@ -386,6 +386,7 @@ class OnlineEstimator:
         self._last_sample_wall: float | None = None
         self.rejected: dict[str, int] = {}
         self._last_reject_wall = -math.inf
+        self._last_reject_data_t = -math.inf     # data stamp when the last rejection happened
         self._last_reject_reason: str | None = None
         self.resets = 0
         self.filter_error: str | None = None
@@ -509,6 +510,8 @@ class OnlineEstimator:
     def _reject(self, why: str, key: str) -> UpdateResult:
         self.rejected[key] = self.rejected.get(key, 0) + 1
         self._last_reject_wall = time.monotonic()
+        # before any accepted sample: +inf marks "pending", set to the next accepted stamp
+        self._last_reject_data_t = self._last_t if self._last_t is not None else math.inf
         self._last_reject_reason = why
         return UpdateResult(False, why, False, False)
 
@@ -547,6 +550,8 @@ class OnlineEstimator:
                 self._X += 0.5 * (v + self._last_v) * gap
         self._last_t = t
         self._last_v = v
+        if self._last_reject_data_t == math.inf:
+            self._last_reject_data_t = t
         a = self._acc
         if self._acc_n == 0:
             self._t0_block = t
@@ -786,7 +791,10 @@ class OnlineEstimator:
         P = self.ukf.P
         if not np.all(np.isfinite(P)):
             return "ERROR", "covariance is not finite"
-        if now - self._last_reject_wall < p.rejected_warn_window_s:
+        # rejections are "recent" for rejected_warn_window_s of data after them
+        lr = self._last_reject_data_t
+        if lr == math.inf or (lr > -math.inf and self._last_t is not None
+                              and self._last_t - lr < p.rejected_warn_window_s):
             counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected.items()))
             return "WARN", f"rejected samples ({counts}); last: {self._last_reject_reason}"
         if self._nis_avg > p.nis_warn:
@@ -835,9 +843,9 @@ def estimate_arrays(declared_cfg: TestbedConfig, arrays_like, params: EstimatorP
             next_t = -math.inf
         if r.new_estimate:
             t = est._last_block["t"]
-            if t >= next_t:
+            if t >= next_t - 1e-9:
                 history.append(est.estimate())
-                next_t = t + step
+                next_t = next_t + step if t < next_t + step else t + step
         if progress is not None and (i % chunk == 0 or i == n - 1):
             progress(i + 1, n)
     return est.estimate(), history

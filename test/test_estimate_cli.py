@@ -1,0 +1,82 @@
+"""`terra-ros estimate BAG`: real MCAP bags written by bagio, real CLI entry point."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import pytest
+
+from terra_ros.cli import main
+from terra_ros.core.bagio import write_bag
+from terra_ros.core.config import contract_config_dict, load_config
+from terra_ros.core.testbed import simulate
+
+NAMES = ("kphi_prime", "phi_deg", "K_m", "amplitude_Pa", "omega_rad_s", "phase_rad")
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    cfg = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.5)
+    cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True),
+                  soil=replace(cfg.soil, kphi_prime=60.0))        # not the declared prior
+    blk = simulate(cfg, duration_s=8, seed=11)
+    doc = contract_config_dict(cfg)
+    doc["soil_prior"]["kphi_prime"] = 80.0
+    out = tmp_path_factory.mktemp("bags") / "smooth"
+    write_bag(out, blk, doc, truth={"soil": asdict(cfg.soil)})
+    return out, cfg, blk
+
+
+def test_json_final_estimates(bag, capsys):
+    path, cfg, blk = bag
+    assert main(["estimate", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(NAMES) <= set(out["estimates"])
+    for n in NAMES:
+        assert set(out["estimates"][n]) >= {"value", "std"}
+    assert abs(out["estimates"]["kphi_prime"]["value"] / 60.0 - 1) < 0.05
+    assert abs(out["estimates"]["omega_rad_s"]["value"] / blk.omega_rad_s[-1] - 1) < 0.03
+    assert out["duration_s"] == pytest.approx(blk.t_s[-1] - blk.t_s[0], abs=1e-6)
+    assert out["realtime_factor"] > 0
+
+
+def test_csv_history_and_plot(bag, tmp_path, capsys):
+    path, cfg, blk = bag
+    csv_path, png = tmp_path / "h.csv", tmp_path / "p.png"
+    assert main(["estimate", str(path), "--csv", str(csv_path), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "kphi_prime" in text and "real time" in text
+    rows = list(csv.DictReader(csv_path.open()))
+    assert len(rows) >= 70                                   # ~10 Hz over 8 s
+    t = [float(r["t_s"]) for r in rows]
+    assert t == sorted(t) and t[-1] > 7.5
+    assert all(float(r["kphi_prime_std"]) > 0 for r in rows)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _one_line_error(argv):
+    proc = subprocess.run([sys.executable, "-m", "terra_ros.cli", *argv], capture_output=True,
+                          text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    return proc.returncode, lines
+
+
+def test_bad_bags_one_line_exit_2(bag, tmp_path):
+    path, cfg, blk = bag
+    rc, lines = _one_line_error(["estimate", str(tmp_path / "nope")])
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("terra-ros: error:")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for f in Path(path).iterdir():
+        data = f.read_bytes()
+        (broken / f.name).write_bytes(data[: len(data) // 3] if f.suffix == ".mcap" else data)
+    rc, lines = _one_line_error(["estimate", str(broken)])
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("terra-ros: error:")
+    bad_params = tmp_path / "p.yaml"
+    bad_params.write_text("estimator: {update_rate_Hz: 0}\n")
+    rc, lines = _one_line_error(["estimate", str(path), "--params", str(bad_params)])
+    assert rc == 2 and len(lines) == 1 and "update_rate_Hz" in lines[0]

@@ -1,0 +1,194 @@
+"""Estimator robustness (bad samples, time jumps, silence), parameters, and its fast model.
+
+The fast measurement model and the filter response are checked against the reference
+implementations (terra_ros.core.model.force_parts, scipy.signal.freqz).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+from scipy import signal
+
+from terra_ros.core import model
+from terra_ros.core.config import (ConfigError, SoilParams, config_from_contract_yaml,
+                                   contract_config_dict, load_config)
+from terra_ros.core.estimator import (ESTIMATE_UNITS, Estimate, EstimatorParams, OnlineEstimator,
+                                      Sample, UpdateResult, _Geometry, _Processing,
+                                      batch_force_parts)
+from terra_ros.core.testbed import simulate
+
+
+@pytest.fixture(scope="module")
+def run():
+    cfg = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.5)
+    cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
+    blk = simulate(cfg, duration_s=10, seed=2)
+    decl = config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
+    rows = [Sample(*map(float, r)) for r in zip(*(getattr(blk, f) for f in Sample._fields))]
+    return cfg, decl, rows
+
+
+def feed(est, rows):
+    return [est.update(s) for s in rows]
+
+
+def test_api_shapes(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl, EstimatorParams())
+    assert est.estimate() is None
+    assert est.health() == ("WARN", "no data yet")
+    res = feed(est, rows[:2000])
+    assert all(isinstance(r, UpdateResult) and r.accepted and r.reason is None for r in res)
+    assert sum(r.new_estimate for r in res) == 2000 // est.block_n
+    e = est.estimate()
+    assert isinstance(e, Estimate)
+    for name in ("kphi_prime", "phi_deg", "K_m", "amplitude_Pa", "omega_rad_s", "phase_rad"):
+        v, s = e.values[name]
+        assert math.isfinite(v) and s > 0 and name in ESTIMATE_UNITS
+    assert set(e.predicted) == set(e.residual) == {"sinkage_m", "drawbar_pull_N",
+                                                    "normal_force_N", "torque_Nm"}
+    assert abs(e.residual["normal_force_N"]) < 1.0
+    assert est.health()[0] == "OK"
+
+
+def test_nan_inf_out_of_order_rejected_and_recovered(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:3000])
+    good = est.estimate().values["kphi_prime"][0]
+    bad = rows[3000]
+    for s in (bad._replace(drawbar_pull_N=math.nan), bad._replace(torque_Nm=math.inf),
+              bad._replace(t_s=math.nan), bad._replace(sinkage_m=-math.inf)):
+        r = est.update(s)
+        assert not r.accepted and "non-finite" in r.reason
+    r = est.update(rows[2990])              # 10 ms older than the last accepted sample
+    assert not r.accepted and "out of order" in r.reason
+    r = est.update(rows[2999])              # equal stamp
+    assert not r.accepted and "out of order" in r.reason
+    level, reason = est.health()
+    assert level == "WARN" and "non-finite: 4" in reason and "out of order: 2" in reason
+    res = feed(est, rows[3000:5000])
+    assert all(r.accepted for r in res)
+    assert est.health()[0] == "WARN"        # rejections are recent (5 s of data)
+    feed(est, rows[5000:9000])
+    e = est.estimate()
+    assert abs(e.values["kphi_prime"][0] / good - 1) < 0.02
+    assert est.health()[0] == "OK"
+
+
+def test_backwards_jump_resets(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:4000])
+    r = est.update(rows[0])                 # 4 s back: the bag restarted
+    assert r.accepted and r.reset
+    assert est.resets == 1
+    res = feed(est, rows[1:4000])
+    assert not any(r.reset for r in res)
+    e = est.estimate()
+    assert abs(e.values["kphi_prime"][0] / cfg.soil.kphi_prime - 1) < 0.05
+
+
+def test_silence_then_gap(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:2000])
+    last = est._last_sample_wall
+    assert est.health(now=last + 0.5)[0] == "OK"
+    level, reason = est.health(now=last + 3.0)
+    assert level == "WARN" and "no data" in reason
+    # the stream resumes 3 s later (stamps jump forward): the estimator keeps going
+    later = [s._replace(t_s=s.t_s + 3.0) for s in rows[2000:6000]]
+    assert all(r.accepted for r in feed(est, later))
+    e = est.estimate()
+    assert abs(e.values["kphi_prime"][0] / cfg.soil.kphi_prime - 1) < 0.05
+    assert abs(e.values["omega_rad_s"][0] / 18.05 - 1) < 0.03
+    assert est.health()[0] == "OK"
+
+
+def test_stopped_wheel_and_impossible_sinkage(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    r = est.update(rows[0]._replace(wheel_speed_rad_s=0.0))
+    assert not r.accepted and "slip undefined" in r.reason
+    r = est.update(rows[0]._replace(sinkage_m=0.5))
+    assert not r.accepted and "domain" in r.reason
+    assert est.update(rows[0]).accepted
+
+
+def test_set_declared_keeps_soil(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:3000])
+    before = est.estimate().values
+    est.set_declared(config_from_contract_yaml(yaml.safe_dump(
+        contract_config_dict(cfg.with_overrides(load_N=20.0)))))
+    after = est.estimate().values
+    assert after["kphi_prime"] == before["kphi_prime"]
+    assert after["amplitude_Pa"][1] > before["amplitude_Pa"][1]      # ripple re-opened
+
+
+def test_reset_forgets(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:1000])
+    est.reset()
+    assert est.estimate() is None
+
+
+# ---------------------------------------------------------------------------------------
+def test_params_yaml_round_trip_and_errors(tmp_path):
+    p = EstimatorParams.from_yaml("config/estimator.yaml")
+    assert p == EstimatorParams()
+    bad = tmp_path / "e.yaml"
+    for text, key in (("estimator: {update_rate_Hz: -5}", "update_rate_Hz"),
+                      ("estimator: {phi_prior_std_deg: nan}", "phi_prior_std_deg"),
+                      ("estimator: {no_such_key: 1}", "no_such_key"),
+                      ("estimator: {adaptive_noise: 3}", "adaptive_noise"),
+                      ("estimator: {quadrature_nodes: 2.5}", "quadrature_nodes"),
+                      ("estimator: {alpha: 2.0}", "alpha")):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=key):
+            EstimatorParams.from_yaml(bad)
+    bad.write_text("estimator: [unclosed")
+    with pytest.raises(ConfigError, match="malformed"):
+        EstimatorParams.from_yaml(bad)
+    with pytest.raises(ConfigError, match="not found"):
+        EstimatorParams.from_yaml(tmp_path / "missing.yaml")
+
+
+def test_batched_force_parts_match_the_model():
+    cfg = load_config("config/grouser_16x10.yaml")
+    rng = np.random.default_rng(1)
+    kphi = rng.uniform(40, 120, 5)
+    phi = rng.uniform(20, 40, 5)
+    K = rng.uniform(0.01, 0.06, 5)
+    for z, slip in ((0.004, 0.1), (0.015, 0.5), (0.03, 0.9)):
+        geo = _Geometry(z, slip, cfg, EstimatorParams().quadrature_nodes)
+        got = np.array(batch_force_parts(geo, cfg, kphi, np.tan(np.radians(phi)), K))
+        for k in range(5):
+            soil = SoilParams(phi_deg=phi[k], K_m=K[k], kphi_prime=kphi[k])
+            fp = model.force_parts(z, slip, cfg.wheel, soil, cfg.contact)
+            ref = [fp.drawbar_pull_N, fp.normal_force_N, fp.torque_Nm, fp.gain_drawbar_m2,
+                   fp.gain_normal_m2, fp.gain_torque_m3]
+            np.testing.assert_allclose(got[:, k], np.concatenate(ref), rtol=1e-9, atol=1e-12)
+
+
+def test_processing_response_matches_freqz():
+    cfg = load_config("config/smooth_wheel.yaml")
+    cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
+    proc = _Processing(cfg, block_n=1)
+    b, a = signal.butter(2, 5.0 / 500.0)
+    w = np.array([2.0, 14.56, 27.0, 60.0])
+    _, h = signal.freqz(b, a, worN=w / 1000.0)
+    np.testing.assert_allclose(proc.response(w), h, rtol=1e-10)
+    # the block mean: a boxcar of n samples stamped at its centre
+    n = 40
+    box = _Processing(replace(cfg, sensor=replace(cfg.sensor, enabled=False)), block_n=n)
+    x = w / 1000.0
+    ref = np.array([np.mean(np.exp(1j * xx * (np.arange(n) - (n - 1) / 2))) for xx in x])
+    np.testing.assert_allclose(box.response(w), ref, rtol=1e-9)
