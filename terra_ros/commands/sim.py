@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import json
+import math
+import sys
 import time
+from pathlib import Path
 
 from ..core.config import load_config
 from ..core.testbed import CHANNELS, VirtualTestbed, summarize
@@ -24,7 +27,30 @@ def add_parser(sub):
                         "in the published data (see README, 'Closing the loop on published data')")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="draw the four time series to a PNG file")
+    p.error = _one_line_error
     return p
+
+
+def _one_line_error(message: str):
+    """argparse errors as one line (the CLI's convention), exit code 2."""
+    print(f"terra-ros sim: error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _check_args(args, cfg) -> None:
+    from ..cli import CommandError
+
+    if args.window is not None:
+        t0, t1 = args.window
+        dur = cfg.run.duration_s
+        if not (math.isfinite(t0) and math.isfinite(t1) and 0.0 <= t0 < t1 <= dur):
+            raise CommandError(f"--window {t0:g} {t1:g}: need 0 <= T0 < T1 <= duration ({dur:g} s)")
+        if (t1 - t0) * cfg.run.sample_rate_Hz < 2:
+            raise CommandError(f"--window {t0:g} {t1:g} holds fewer than two samples")
+    if args.plot:
+        parent = Path(args.plot).expanduser().resolve().parent
+        if not parent.is_dir():
+            raise CommandError(f"--plot {args.plot}: directory {parent} does not exist")
 
 
 def build_testbed(args):
@@ -41,16 +67,22 @@ def build_testbed(args):
 
 
 def run(args) -> int:
+    from ..cli import CommandError
+
+    t0 = time.perf_counter()        # the real-time factor includes the force-table set-up
     cfg, tb = build_testbed(args)
+    _check_args(args, cfg)
     n = int(round(cfg.run.duration_s * cfg.run.sample_rate_Hz))
-    t0 = time.perf_counter()
     block = tb.advance(n)
     wall = time.perf_counter() - t0
     summary = summarize(block, tuple(args.window) if args.window else None)
     summary["realtime_factor"] = cfg.run.duration_s / wall if wall > 0 else float("inf")
     if args.plot:
-        plot_block(block, args.plot, title=f"{cfg.name}: W={cfg.rig.normal_load_N:g} N, "
-                   f"i={cfg.run.slip:g}, eta={cfg.contact.eta:g}, model={args.model}")
+        try:
+            plot_block(block, args.plot, title=f"{cfg.name}: W={cfg.rig.normal_load_N:g} N, "
+                       f"i={cfg.run.slip:g}, eta={cfg.contact.eta:g}, model={args.model}")
+        except (OSError, ValueError) as exc:
+            raise CommandError(f"--plot {args.plot}: {exc}") from None
     if args.json:
         print(json.dumps(summary))
     else:

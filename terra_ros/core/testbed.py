@@ -19,7 +19,9 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import optimize
+
+# scipy.signal (sensor filter) is imported where used: it costs ~0.7 s of CLI start-up
 
 from . import model
 from .config import TestbedConfig, validate
@@ -478,10 +480,12 @@ class VirtualTestbed:
         noise = {"sinkage_m": sn.sinkage_noise_m, "drawbar_pull_N": sn.drawbar_pull_noise_N,
                  "normal_force_N": sn.normal_force_noise_N, "torque_Nm": sn.torque_noise_Nm}
         if self._sensor_state is None:
+            from scipy import signal
             b, a = butterworth(self.cfg)
             zi0 = signal.lfilter_zi(b, a)
             self._sensor_state = {"b": b, "a": a,
                                   "zi": {ch: zi0 * getattr(block, ch)[0] for ch in CHANNELS}}
+        from scipy import signal
         st = self._sensor_state
         out = {}
         # one row of draws per sample: the noise does not depend on how the run is blocked
@@ -502,6 +506,7 @@ class _OutOfTable(Exception):
 def butterworth(cfg: TestbedConfig):
     """The thesis' data filter (Eq. 2.4, corrected by ERRATA 3): Butterworth low-pass."""
     sn = cfg.sensor
+    from scipy import signal
     return signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (cfg.run.sample_rate_Hz / 2))
 
 
