@@ -241,26 +241,36 @@ class Estimate:
 # the measurement model, vectorised over sigma points
 # ---------------------------------------------------------------------------------------
 class _Geometry:
-    """Soil-independent contact geometry at one sinkage and slip (Eqs. 3.14-3.16, 3.19, 4.2)."""
+    """Soil-independent contact geometry at one sinkage and slip (Eqs. 3.14-3.16, 3.19, 4.2).
 
-    __slots__ = ("s", "c", "wt", "shape", "j")
+    The Wong-Reece stress is sigma(theta) = keq * shape(theta) with keq = c k'c + gamma b k'phi
+    (Eq. 4.2), so every sigma-weighted integral of Eqs. 4.9-4.11 is keq times a geometric
+    constant; only the shear mobilisation 1 - exp(-j/K) (Eq. 3.18) needs the nodes per soil.
+    ``moments`` are the node weights that turn mob into the six needed integrals.
+    """
+
+    __slots__ = ("j", "moments", "S_sw", "S_cw", "sum_sw", "sum_cw")
 
     def __init__(self, z: float, slip: float, cfg: TestbedConfig, n_nodes: int):
         w, ct, soil = cfg.wheel, cfg.contact, cfg.soil
         r, b = w.radius_m, w.width_m
-        tf = float(model.entry_angle(z, r))
-        tr = float(model.exit_angle(z, r, ct.eta))
-        tm = float(model.peak_stress_angle(tf, slip, ct.b0, ct.b1))
+        tf = math.acos(min(max(1.0 - z / r, -1.0), 1.0))                 # Eq. 3.14
+        tr = -math.acos(min(max(1.0 - ct.eta * z / r, -1.0), 1.0))       # Eq. 3.15
+        tm = (ct.b0 + ct.b1 * slip) * tf                                  # Eq. 3.16
         x, wq = _gauss_legendre(n_nodes)
         th = np.concatenate([tr + (tm - tr) * x, tm + (tf - tm) * x])
-        self.wt = np.concatenate([(tm - tr) * wq, (tf - tm) * wq])
-        th_eq = model.equivalent_angle(th, tf, tr, tm)
+        wt = np.concatenate([(tm - tr) * wq, (tf - tm) * wq])
+        th_eq = model.equivalent_angle(th, tf, tr, tm)                    # ERRATA 2
         base = np.maximum(np.cos(th_eq) - math.cos(tf), 0.0)
-        # sigma(theta) = keq * shape(theta)   (Eq. 4.2; keq = c k'c + gamma b k'phi)
-        self.shape = (r / b) ** soil.n * np.power(base, soil.n)
-        self.j = model.shear_displacement(th, tf, slip, r)
-        self.s = np.sin(th)
-        self.c = np.cos(th)
+        shape = (r / b) ** soil.n * (base if soil.n == 1.0 else np.power(base, soil.n))
+        self.j = r * (tf - th - (1.0 - slip) * (math.sin(tf) - np.sin(th)))   # Eq. 3.19
+        sw, cw = np.sin(th) * wt, np.cos(th) * wt
+        # columns: cos, sin, 1, shape*cos, shape*sin, shape (all times the weights)
+        self.moments = np.column_stack([cw, sw, wt, shape * cw, shape * sw, shape * wt])
+        self.S_sw = float(shape @ sw)
+        self.S_cw = float(shape @ cw)
+        self.sum_sw = float(sw.sum())
+        self.sum_cw = float(cw.sum())
 
 
 _GL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -276,23 +286,27 @@ def _gauss_legendre(n: int):
 def batch_force_parts(geo: _Geometry, cfg: TestbedConfig, kphi, tanphi, K):
     """F0 and G (Eqs. 4.9-4.11) for arrays of soil parameters at one geometry.
 
+    With tau = (c + sigma tan phi) mob and d tau / d sigma = tan phi mob (Eq. 3.18):
+    Fz = r b int(tau sin + sigma cos), DP = r b int(tau cos - sigma sin), T = r^2 b int(tau),
+    and the unit-pressure gains G are the same integrals with sigma -> 1, tau -> tan phi mob.
     Returns six arrays (F0x, F0z, T0, Gx, Gz, GT), one entry per soil parameter set.
     """
     w, soil = cfg.wheel, cfg.soil
     r, b = w.radius_m, w.width_m
-    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * b * np.asarray(kphi)[:, None]
-    sigma = keq * geo.shape[None, :]
-    mob = 1.0 - np.exp(-geo.j[None, :] / np.asarray(K)[:, None])
-    dtau = np.asarray(tanphi)[:, None] * mob
-    tau = soil.c_Pa * mob + sigma * dtau
-    wt, s, c = geo.wt, geo.s, geo.c
+    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * b * np.asarray(kphi, float)
+    tanphi = np.asarray(tanphi, float)
+    mob = 1.0 - np.exp(-geo.j[None, :] / np.asarray(K, float)[:, None])
+    m = mob @ geo.moments                          # (n, 6)
+    m_c, m_s, m_1, m_shc, m_shs, m_sh = m.T
+    c = soil.c_Pa
+    kt = keq * tanphi
     rb = r * b
-    f0x = rb * ((tau * c - sigma * s) @ wt)
-    f0z = rb * ((tau * s + sigma * c) @ wt)
-    t0 = rb * r * (tau @ wt)
-    gx = rb * ((dtau * c) @ wt - s @ wt)
-    gz = rb * ((dtau * s) @ wt + c @ wt)
-    gt = rb * r * (dtau @ wt)
+    f0x = rb * (c * m_c + kt * m_shc - keq * geo.S_sw)
+    f0z = rb * (c * m_s + kt * m_shs + keq * geo.S_cw)
+    t0 = rb * r * (c * m_1 + kt * m_sh)
+    gx = rb * (tanphi * m_c - geo.sum_sw)
+    gz = rb * (tanphi * m_s + geo.sum_cw)
+    gt = rb * r * (tanphi * m_1)
     return f0x, f0z, t0, gx, gz, gt
 
 
@@ -314,18 +328,22 @@ class _Processing:
 
     def response(self, omega):
         """H(omega) of filter then block mean (mean stamped at the block centre)."""
-        omega = np.asarray(omega, float)
-        x = omega / self.fs                          # rad per sample
+        x = np.asarray(omega, float) / self.fs        # rad per sample
         n = self.block_n
-        half = 0.5 * n * x
-        with np.errstate(invalid="ignore", divide="ignore"):
-            box = np.where(np.abs(half) > 1e-9, np.sin(half) / (n * np.sin(0.5 * x) + 1e-300), 1.0)
+        if n > 1:
+            sx = np.sin(0.5 * x)
+            small = np.abs(sx) < 1e-12
+            box = np.where(small, 1.0, np.sin(0.5 * n * x) / (n * np.where(small, 1.0, sx)))
+        else:
+            box = np.ones_like(x)
         if not self.filtered:
             return box.astype(complex)
         zinv = np.exp(-1j * x)
-        # B(z^-1) / A(z^-1) with coefficients in ascending powers of z^-1
-        num = np.polyval(self.b, zinv)
-        den = np.polyval(self.a, zinv)
+        num = np.zeros_like(zinv)
+        den = np.zeros_like(zinv)
+        for bk, ak in zip(self.b, self.a):          # Horner in z^-1, highest power first
+            num = num * zinv + bk
+            den = den * zinv + ak
         return box * num / den
 
 
