@@ -208,6 +208,9 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
     decl = declared_cfg or cfg
     declared = contract_config_dict(decl.with_overrides(slip=cfg.run.slip), declare_dynamic=declare_dynamic)
     declared["run"]["sample_rate_Hz"] = cfg.run.sample_rate_Hz / decimate
+    if decimate > 1:   # the filter ran at the acquisition rate, before keeping every k-th sample
+        declared["sensor"]["filter_sample_rate_Hz"] = cfg.run.sample_rate_Hz
+        declared["run"]["decimation"] = decimate
     if schedule:
         declared["run"]["slip_schedule"] = [[float(t), float(s)] for t, s in schedule]
     truth = {

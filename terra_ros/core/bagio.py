@@ -309,6 +309,8 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
             writer.abort()
             raise
         writer.close()
+        for mcap_file in tmp.glob("*.mcap"):
+            add_chunk_crcs(mcap_file)
         if out.exists():
             backup = tmp_root / (out.name + ".old")
             os.replace(out, backup)
@@ -347,6 +349,48 @@ def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, sampl
             write(c_samp, stamp, samp_at[k])
         for conn, mv, L in order:
             write(conn, stamp, mv[k * L:(k + 1) * L])
+
+
+def add_chunk_crcs(mcap_path) -> int:
+    """Fill in the uncompressed-data CRC32 of every MCAP chunk (rosbags writes 0 = none).
+
+    With the CRCs a reader (rosbags, mcap, rosbag2) detects a corrupt chunk instead of
+    returning altered numbers: zstd alone does not notice a damaged literal section.
+    Returns the number of chunks patched.
+    """
+    from binascii import crc32
+
+    try:
+        from compression import zstd          # Python >= 3.14
+    except ImportError:
+        from backports import zstd            # rosbags' own dependency
+
+    patched = 0
+    with open(mcap_path, "r+b") as f:
+        data = f.read()
+        pos = 8                                   # after the magic
+        while pos + 9 <= len(data):
+            op = data[pos]
+            (length,) = struct.unpack_from("<Q", data, pos + 1)
+            body = pos + 9
+            if op == 0x0F:                        # DataEnd: the summary follows
+                break
+            if op == 0x06:
+                usize, crc = struct.unpack_from("<QI", data, body + 16)
+                (clen,) = struct.unpack_from("<I", data, body + 28)
+                comp = data[body + 32:body + 32 + clen].decode()
+                (rsize,) = struct.unpack_from("<Q", data, body + 32 + clen)
+                rec = data[body + 40 + clen:body + 40 + clen + rsize]
+                if comp not in ("", "zstd"):
+                    pos = body + length
+                    continue
+                raw = zstd.decompress(rec) if comp == "zstd" else rec
+                if crc == 0 and len(raw) == usize:
+                    f.seek(body + 24)
+                    f.write(struct.pack("<I", crc32(raw)))
+                    patched += 1
+            pos = body + length
+    return patched
 
 
 def _truth_sample_messages(block, ns: np.ndarray, per: int) -> list[tuple[int, bytes]]:
