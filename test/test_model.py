@@ -205,6 +205,20 @@ def test_mean_forces_unchanged_by_dynamic_term_over_a_period(z, slip, eta):
     assert np.ptp(fz) > 1e-3 * static[0]
 
 
+def test_grouser_density_term_averages_out_over_a_grouser_period():
+    """Eq. 5.8 alone (k'g = 0): A does not depend on the phase, so means are unchanged."""
+    cfg = replace(GROUSER, dynamic=replace(GROUSER.dynamic, kg_prime=0.0))
+    w, s, c = cfg.wheel, cfg.soil, cfg.contact
+    z = 0.012
+    ang = np.arange(256) / 256 * (2 * math.pi / w.grouser_count)
+    A = model.dynamic_amplitude(z, ang, cfg)
+    assert np.ptp(A) == 0.0 and A[0] > 0
+    dp = A * np.sin(w.grouser_count * ang + cfg.dynamic.phase_rad)
+    fz, fx, tq = model.wheel_forces(np.full(ang.size, z), cfg.run.slip, w, s, c, dp)
+    np.testing.assert_allclose([fz.mean(), fx.mean(), tq.mean()],
+                               ref_forces(z, cfg.run.slip, w, s, c), rtol=1e-9)
+
+
 def test_smooth_amplitude_is_ka_lc_dgamma():
     """Eq. 4.21: A = k'a l_c dgamma, with dgamma = ratio * gamma."""
     cfg = SMOOTH.with_overrides(eta=0.6)
