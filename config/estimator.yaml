@@ -43,8 +43,9 @@ estimator:
   # robustness / health
   reset_jump_s: 1.0   # a backwards stamp jump beyond this resets
   silence_s: 2.0   # no samples for this long -> WARN "no data"
-  rejected_warn_window_s: 5.0
+  rejected_warn_window_s: 5.0   # WARN for this much data after a rejection
   nis_warn: 25.0   # running NIS per channel above this -> WARN
+  noise_inflation_warn: 10.0   # adaptive R scale above this -> WARN
   # sigma points (Van der Merwe)
   alpha: 0.5
   beta: 2.0

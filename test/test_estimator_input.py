@@ -192,3 +192,50 @@ def test_processing_response_matches_freqz():
     x = w / 1000.0
     ref = np.array([np.mean(np.exp(1j * xx * (np.arange(n) - (n - 1) / 2))) for xx in x])
     np.testing.assert_allclose(box.response(w), ref, rtol=1e-9)
+
+
+def test_rejection_before_any_data_warns(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    assert not est.update(rows[0]._replace(normal_force_N=math.nan)).accepted
+    level, reason = est.health()
+    assert level == "WARN" and "non-finite: 1" in reason
+
+
+def test_numerical_failure_resets_and_reports(run):
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, rows[:1000])
+    est.ukf.P[0, 0] = math.nan                   # corrupt the covariance
+    feed(est, rows[1000:1000 + est.block_n])
+    assert est.resets == 1 and "numerical failure" in est.filter_error
+    assert est.health() == ("ERROR", est.filter_error)
+    feed(est, rows[1000 + est.block_n:5000])
+    assert est.health()[0] == "OK"
+    assert abs(est.estimate().values["kphi_prime"][0] / cfg.soil.kphi_prime - 1) < 0.05
+
+
+def test_model_mismatch_is_reported(run):
+    """Data the model cannot explain (a 5 N drawbar-pull offset): health says so."""
+    cfg, decl, rows = run
+    est = OnlineEstimator(decl)
+    feed(est, [s._replace(drawbar_pull_N=s.drawbar_pull_N + 5.0) for s in rows])
+    level, reason = est.health()
+    assert level == "WARN" and ("mismatch" in reason or "innovations" in reason), reason
+
+
+def test_other_sample_rate():
+    """500 Hz data (the contract: other rates must work too)."""
+    cfg = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.5)
+    cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True),
+                  run=replace(cfg.run, sample_rate_Hz=500.0))
+    blk = simulate(cfg, duration_s=10, seed=3)
+    decl = config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
+    est = OnlineEstimator(decl)
+    assert est.block_n == 20
+    from terra_ros.core.estimator import estimate_arrays
+    e, _ = estimate_arrays(decl, blk)
+    assert abs(e.values["kphi_prime"][0] / cfg.soil.kphi_prime - 1) < 0.05
+    assert abs(e.values["omega_rad_s"][0] / blk.omega_rad_s[-1] - 1) < 0.03
+    m = blk.t_s > blk.t_s[-1] - 2
+    assert abs(e.values["amplitude_Pa"][0] / blk.amplitude_Pa[m].mean() - 1) < 0.2

@@ -37,9 +37,20 @@ from one batch call, and vectorises the process and cross-covariance loops).
 
 Observability.  At one slip, drawbar pull and torque see phi and K only through the
 product tan(phi) (1 - exp(-j/K)) averaged over the contact: the pair is nearly degenerate
-(:func:`observability`).  Until the slip has varied by ``excitation_slip_span`` the filter
-holds phi as a *consider* parameter (Schmidt-Kalman): its mean and variance stay at the
-prior while its uncertainty is carried into every other state's covariance.
+(:func:`observability`: condition number ~3e4, corr(phi, K) = 0.9999 at slip 0.5 for the
+smooth preset).  The tiny remaining phi information at one slip is of the size of the
+model's own second-order errors (block means of a nonlinear F0(z), Butter(F0(z)) vs
+F0(Butter(z)), the grouser's amplitude modulation), so the measurement noise carries a
+model-error floor proportional to the load: at one slip phi then stays at its prior with a
+prior-sized std (K follows along the ridge, with its honest std) instead of drifting, and
+:meth:`OnlineEstimator.held` reports it.  When the slip varies (a sweep) the data separate
+phi and K and the filter estimates both.
+
+Robustness.  Non-finite samples, stamps not after the last, a stopped wheel and sinkage
+outside the model's domain are rejected with a reason; a backwards jump beyond
+``reset_jump_s`` resets the filter (a bag restarted); a forward gap re-opens the ripple's
+phase; an innovation with NIS above ``nis_gate`` is down-weighted; a numerical failure
+resets the filter and says so in :meth:`OnlineEstimator.health`.
 """
 from __future__ import annotations
 
@@ -127,6 +138,7 @@ class EstimatorParams:
     silence_s: float = 2.0                 # no samples for this long -> WARN "no data"
     rejected_warn_window_s: float = 5.0    # WARN for this much data after a rejection
     nis_warn: float = 25.0                 # running NIS per channel above this -> WARN
+    noise_inflation_warn: float = 10.0     # adaptive R scale above this -> WARN
     # sigma points (Van der Merwe)
     alpha: float = 0.5
     beta: float = 2.0
@@ -173,7 +185,8 @@ class EstimatorParams:
         positive = ("update_rate_Hz", "kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std",
                     "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
-                    "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s")
+                    "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s",
+                    "noise_inflation_warn")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
@@ -800,6 +813,10 @@ class OnlineEstimator:
         if self.filter_error and self._updates == 0:
             return "ERROR", self.filter_error
         if self._last_sample_wall is None:
+            if self.rejected:
+                counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected.items()))
+                return "WARN", (f"no data yet; rejected samples ({counts}); "
+                                f"last: {self._last_reject_reason}")
             return "WARN", "no data yet"
         silent = now - self._last_sample_wall
         if silent > p.silence_s:
@@ -817,6 +834,9 @@ class OnlineEstimator:
             return "WARN", f"rejected samples ({counts}); last: {self._last_reject_reason}"
         if self._nis_avg > p.nis_warn:
             return "WARN", f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+        if self._r_scale > p.noise_inflation_warn:
+            return "WARN", (f"model mismatch: measurement noise inflated x{self._r_scale:.0f} "
+                            f"to match the innovations")
         held = self.held()
         note = ""
         if held:
