@@ -80,3 +80,32 @@ def test_bad_bags_one_line_exit_2(bag, tmp_path):
     bad_params.write_text("estimator: {update_rate_Hz: 0}\n")
     rc, lines = _one_line_error(["estimate", str(path), "--params", str(bad_params)])
     assert rc == 2 and len(lines) == 1 and "update_rate_Hz" in lines[0]
+
+
+def test_random_soil_slip_sweep_bag(tmp_path, capsys):
+    """A bag of another soil (prior left at the preset), recorded with a slip sweep."""
+    from terra_ros.core.testbed import SampleBlock, VirtualTestbed
+    import numpy as np
+
+    rng = np.random.default_rng(4242)
+    soil = {"kphi_prime": float(rng.uniform(45.0, 120.0)), "phi_deg": float(rng.uniform(24.0, 34.0)),
+            "K_m": float(np.exp(rng.uniform(np.log(0.015), np.log(0.045))))}
+    base = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.2)
+    base = replace(base, sensor=replace(base.sensor, enabled=True))
+    cfg = replace(base, soil=replace(base.soil, **soil))
+    tb = VirtualTestbed(cfg, seed=12)
+    parts = []
+    for k, sl in enumerate((0.2, 0.5, 0.8)):
+        if k:
+            tb.set_slip(sl)
+        parts.append(tb.advance(5000))
+    blk = SampleBlock.concatenate(parts)
+    out = tmp_path / "sweep"
+    write_bag(out, blk, contract_config_dict(base), truth={"soil": asdict(cfg.soil)})
+    assert main(["estimate", str(out), "--json"]) == 0
+    est = json.loads(capsys.readouterr().out)["estimates"]
+    assert abs(est["kphi_prime"]["value"] / soil["kphi_prime"] - 1) < 0.10
+    assert abs(est["phi_deg"]["value"] - soil["phi_deg"]) < 2.0
+    for n in ("kphi_prime", "phi_deg", "K_m"):
+        assert abs(est[n]["value"] - soil[n]) <= 2 * est[n]["std"], (n, est[n], soil[n])
+    assert abs(est["omega_rad_s"]["value"] / blk.omega_rad_s[-1] - 1) < 0.03
