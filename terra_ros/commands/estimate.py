@@ -73,7 +73,8 @@ def run(args) -> int:
     if args.csv:
         write_csv(history, args.csv)
     if args.plot:
-        plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag))
+        plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag),
+                     t0=float(bag.t_s[0]))
     if args.json:
         print(json.dumps(out))
     else:
@@ -120,14 +121,15 @@ def _truth(bag) -> dict:
     return out
 
 
-def plot_history(history, path, truth=None, title="") -> None:
+def plot_history(history, path, truth=None, title="", t0=0.0) -> None:
+    """Estimates with +-2 sigma bands over time since ``t0`` (the bag's first stamp)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
     names = ("kphi_prime", "phi_deg", "K_m", "amplitude_Pa", "omega_rad_s", "phase_rad")
-    t = np.array([e.t_s for e in history])
+    t = np.array([e.t_s for e in history]) - t0
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 11), sharex=True)
     for ax, n in zip(axes, names):
         v = np.array([e.values[n][0] for e in history])
@@ -138,11 +140,11 @@ def plot_history(history, path, truth=None, title="") -> None:
         if isinstance(tr, float):
             ax.axhline(tr, color="k", ls="--", lw=1, label="truth (/sim/)")
         elif isinstance(tr, tuple):
-            ax.plot(tr[1], tr[2], color="k", ls="--", lw=0.8, label="truth (/sim/)")
+            ax.plot(np.asarray(tr[1]) - t0, tr[2], color="k", ls="--", lw=0.8, label="truth (/sim/)")
         ax.set_ylabel(f"{n}\n[{ESTIMATE_UNITS[n]}]", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="upper right")
-    axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("time since the first sample [s]")
     fig.suptitle(f"terra-ros estimate: {title}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
