@@ -159,3 +159,23 @@ def test_bad_input_is_one_line_and_nonzero(capsys, tmp_path, bags):
     rc = cli.main(["analyze", str(tmp_path / "short"), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "samples" in err and "\n" not in err
+
+
+BUNDLED = CONFIG_DIR.parent / "bags"
+
+
+@pytest.mark.skipif(not (BUNDLED / "g16x10_W15_i025").is_dir(), reason="bundled bags absent")
+@pytest.mark.parametrize("bag", ["g16x10_W15_i025", "smooth_W15_i050"])
+def test_bundled_bag_against_the_classic_model(capsys, bag):
+    """Bundled bags (250 Hz, filtered at 1 kHz then decimated) analysed against the classic
+    model: the thesis' own oscillation is found at the frequency the simulator used."""
+    path = BUNDLED / bag
+    truth = bagio.read_bag(path, sim=True).truth          # the test may read /sim/; analyze may not
+    j = _analyze(capsys, path, "--declared-model", "classic")
+    top = j["effects"][0]
+    assert top["name"] == "thesis_oscillation" and top["kind"] == "periodic"
+    assert top["frequency_rad_s"] == pytest.approx(truth["omega_rad_s"], rel=0.02)
+    # the fitted pressure amplitude is the simulator's mean A of the dynamic term
+    assert top["parameters"]["amplitude_Pa"] == pytest.approx(truth["amplitude_Pa"], rel=0.15)
+    for ch in ("sinkage_m", "normal_force_N"):
+        assert j["rms_after"][ch] <= 0.5 * j["rms_before"][ch]

@@ -27,6 +27,9 @@ class RunData:
     carriage_speed_m_s: np.ndarray
     declared: TestbedConfig        # from /testbed/config
     source: str = "run"
+    #: samples were filtered at ``decimation`` x the logged rate, then every k-th kept
+    #: (/testbed/config ``run.decimation`` or ``sensor.filter_sample_rate_Hz``)
+    decimation: int = 1
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -36,7 +39,8 @@ class RunData:
                    wheel_angle_rad=np.asarray(bag.wheel_angle_rad, float),
                    wheel_speed_rad_s=np.asarray(bag.wheel_speed_rad_s, float),
                    carriage_speed_m_s=np.asarray(bag.carriage_speed_m_s, float),
-                   declared=bag.config, source=str(source or bag.path)).checked()
+                   declared=bag.config, source=str(source or bag.path),
+                   decimation=_decimation(bag.config_yaml, bag.config)).checked()
 
     @classmethod
     def from_block(cls, block, declared: dict | str, source: str = "block") -> "RunData":
@@ -109,8 +113,10 @@ class RunData:
 
     def model_config(self) -> TestbedConfig:
         """The declared model at the measured operating point, noise-free (the analysis
-        applies the declared filter itself), starting at the first measured sinkage."""
+        applies the declared filter itself), starting at the first measured sinkage, at the
+        rate the data were filtered at (``decimation`` x the logged rate)."""
         cfg = self.declared
+        cfg = replace(cfg, run=replace(cfg.run, sample_rate_Hz=cfg.run.sample_rate_Hz * self.decimation))
         slip = min(max(self.slip, 0.0), 0.99)
         z0 = float(np.clip(self.channels["sinkage_m"][0], 1e-4, 0.5 * cfg.wheel.radius_m))
         return replace(cfg,
@@ -127,6 +133,24 @@ class RunData:
             return float(n_samples)
         fc = self.declared.sensor.filter_cutoff_Hz
         return float(max(2.0, min(n_samples, n_samples * self.dt * 2.0 * 1.11 * fc)))
+
+
+def _decimation(text: str, cfg: TestbedConfig) -> int:
+    try:
+        doc = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
+        return 1
+    run, sensor = doc.get("run") or {}, doc.get("sensor") or {}
+    k = run.get("decimation") if isinstance(run, dict) else None
+    if k is None and isinstance(sensor, dict) and sensor.get("filter_sample_rate_Hz"):
+        k = float(sensor["filter_sample_rate_Hz"]) / cfg.run.sample_rate_Hz
+    try:
+        k = int(round(float(k))) if k is not None else 1
+    except (TypeError, ValueError):
+        raise AnalysisError(f"/testbed/config: run.decimation must be a number (got {k!r})") from None
+    if k < 1:
+        raise AnalysisError(f"/testbed/config: run.decimation must be >= 1 (got {k})")
+    return k
 
 
 def apply_filter(cfg: TestbedConfig, x: np.ndarray) -> np.ndarray:

@@ -145,14 +145,15 @@ class Evaluator:
             cfg = fam.configure(cfg, th)
             effects += fam.effects(th)
         self.n_sims += 1
+        k = self.data.decimation
         try:
-            blk = VirtualTestbed(cfg, seed=None, effects=effects).advance(self.data.n)
+            blk = VirtualTestbed(cfg, seed=None, effects=effects).advance(self.data.n * k)
         except (SimulationError, tm.ModelError, ValueError):
             return None
         out = {}
         for ch in CHANNELS:
             x = np.asarray(getattr(blk, ch), float)
-            out[ch] = apply_filter(cfg, x) if self.data.filtered else x
+            out[ch] = (apply_filter(cfg, x) if self.data.filtered else x)[::k]
         if not all(np.all(np.isfinite(v)) for v in out.values()):
             return None
         return out

@@ -32,6 +32,18 @@ def _fmt(v, ch):
     return f"{v * f:.4g} {u}"
 
 
+def _save_compact(fig, path) -> None:
+    """PNG with an adaptive 64-colour palette (line plots survive it; ~3x smaller)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=72, format="png")
+    buf.seek(0)
+    Image.open(buf).convert("RGB").quantize(colors=64).save(path, optimize=True)
+
+
 def plot_residuals(result: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -57,7 +69,7 @@ def plot_residuals(result: dict, path: Path) -> None:
     axes[0].set_title("residuals (measured - model); dashed: start of the held-out part", fontsize=9)
     axes[-1].set_xlabel("time [s]", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=72)
+    _save_compact(fig, path)
     plt.close(fig)
 
 
@@ -99,7 +111,7 @@ def plot_spectra(result: dict, path: Path) -> None:
     axes[-1].set_xlabel("frequency [rad/s]", fontsize=8)
     axes[-1].set_xlim(0, om_hi)
     fig.tight_layout()
-    fig.savefig(path, dpi=72)
+    _save_compact(fig, path)
     plt.close(fig)
 
 
