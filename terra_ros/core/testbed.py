@@ -96,7 +96,8 @@ class _Tables:
       c = floor((theta_f - theta_r - d) / P) + 1 computed exactly from the actual z at every
       evaluation.  The tables hold the partial sums Q_c(z, d) = sum_{m<c} sigma_p(theta_f - d - m P)
       of the continuous single-grouser stress (model.grouser_passive_stress), which are smooth
-      in (z, d); sigma_p_bar = Q_c / c.  The jumps are therefore exact, not smeared over a cell.
+      in (z, d), divided by c: sigma_p_bar = Q_c / c.  The jumps are therefore exact, not
+      smeared over a table cell.
     * With ``dynamic.clip_negative_stress`` (ERRATA 9), the clipping correction
       C(z, u) = F(sigma0 + u clipped at 0) - (F0 + u G) for u < 0 on a (z, u) grid.
     """
@@ -125,6 +126,7 @@ class _Tables:
         self.gt = fp.gain_torque_m3.tolist()
         self.theta_f = fp.theta_f.tolist()
         self.theta_r = fp.theta_r.tolist()
+        self.span = (fp.theta_f - fp.theta_r).tolist()               # theta_f - theta_r
         d = cfg.dynamic
         lc = model.contact_length(fp.theta_f, fp.theta_r, cfg.wheel.radius_m)
         amp = model.density_amplitude(lc, d, cfg.soil) if d.enabled else np.zeros_like(lc)
@@ -149,7 +151,8 @@ class _Tables:
             theta = tf[:, None, None] - dgrid[None, :, None] - m[None, None, :] * period
             sp = model.grouser_passive_stress(zg[:, None, None], theta, slip, cfg.wheel,
                                               cfg.soil, cfg.contact)   # (NZG, NSEG, c_max)
-            q = d.kg_prime * np.cumsum(sp, axis=-1)
+            # k'g sigma_p_bar = k'g Q_c / c, stored per c
+            q = d.kg_prime * np.cumsum(sp, axis=-1) / (1.0 + m)
             self.q_sums = np.moveaxis(q, -1, 0)                       # (c_max, NZG, NSEG)
             self.q_flat = self.q_sums.ravel().tolist()
             self.amp_max += d.kg_prime * float(np.max(sp))
@@ -176,7 +179,7 @@ class _Tables:
         if self.grouser:
             period = self.psi_period
             tfz = lerp(self.theta_f)
-            span = tfz - lerp(self.theta_r)
+            span = lerp(self.span)
             dd = np.mod(np.mod(wheel_angle_rad, period) + tfz, period)
             inside = span >= dd
             c = np.clip(np.floor((span - dd) / period).astype(np.int64) + 1, 1, self.c_max)
@@ -189,7 +192,7 @@ class _Tables:
             q = self.q_sums
             lo = q[c - 1, ig, js] + fs * (q[c - 1, ig, js + 1] - q[c - 1, ig, js])
             hi = q[c - 1, ig + 1, js] + fs * (q[c - 1, ig + 1, js + 1] - q[c - 1, ig + 1, js])
-            amp = amp + np.where(inside, (lo * (1 - frg) + hi * frg) / c, 0.0)
+            amp = amp + np.where(inside, lo * (1 - frg) + hi * frg, 0.0)
         return i, fr, amp
 
     def _build_clip(self, u_max: float) -> None:
@@ -334,7 +337,7 @@ class VirtualTestbed:
             psi_l = np.mod(ang_half, period).tolist()
             q_flat, nseg, nzg, c_max = tb.q_flat, tb.NSEG, tb.NZG, tb.c_max
             nseg1, inv_dd, inv_dtg = tb.NSEG - 1, 1.0 / tb.dd, 1.0 / tb.dtg
-            thf, thr = tb.theta_f, tb.theta_r
+            thf, spn = tb.theta_f, tb.span
         f0z, gz, ag = tb.f0z, tb.gz, tb.a_gamma
         inv_dz = 1.0 / tb.dz
         nz1 = tb.nz - 1
@@ -354,7 +357,7 @@ class VirtualTestbed:
             if use_g:
                 # grousers in contact: count c from the actual z, partial sum Q_c (see _Tables)
                 tfz = thf[i] + fr * (thf[i + 1] - thf[i])
-                span = tfz - (thr[i] + fr * (thr[i + 1] - thr[i]))
+                span = spn[i] + fr * (spn[i + 1] - spn[i])
                 dd = (psi_l[h] + tfz) % period
                 if span >= dd:
                     c = int((span - dd) / period) + 1
@@ -373,7 +376,7 @@ class VirtualTestbed:
                     base = ((c - 1) * nzg + ig) * nseg + js
                     a00 = q_flat[base]; a01 = q_flat[base + 1]
                     a10 = q_flat[base + nseg]; a11 = q_flat[base + nseg + 1]
-                    a += ((a00 + fs * (a01 - a00)) * (1 - frg) + (a10 + fs * (a11 - a10)) * frg) / c
+                    a += (a00 + fs * (a01 - a00)) * (1 - frg) + (a10 + fs * (a11 - a10)) * frg
             dp = a * sin_arg[h]
             if has_fx:
                 sc = scale_l[h]
