@@ -109,8 +109,7 @@ def _report(label, cfg, blk, hist, t_acc, t_ss, phase=True):
 
 
 def accuracy() -> None:
-    from terra_ros.core.estimator import observability
-    from terra_ros.core.testbed import SampleBlock, VirtualTestbed
+    from terra_ros.core.estimator import observability, simulate_slip_sweep
 
     def declared(cfg):
         return config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
@@ -128,13 +127,7 @@ def accuracy() -> None:
         base = load_config(CASES[0][1]).with_overrides(slip=0.2)
         base = replace(base, sensor=replace(base.sensor, enabled=True))
         cfg = replace(base, soil=replace(base.soil, **soil))
-        tb = VirtualTestbed(cfg, seed=7)
-        parts = []
-        for j, sl in enumerate((0.2, 0.5, 0.8)):
-            if j:
-                tb.set_slip(sl)
-            parts.append(tb.advance(5000))
-        blk = SampleBlock.concatenate(parts)
+        blk = simulate_slip_sweep(cfg, (0.2, 0.5, 0.8), 5.0, seed=7)
         _, hist = estimate_arrays(declared(base), blk)       # prior = preset soil
         s = ", ".join(f"{a}={b:.4g}" for a, b in soil.items())
         _report(f"random soil {k} ({s}), smooth 15 N, slip 0.2/0.5/0.8 x 5 s", cfg, blk, hist,

@@ -84,7 +84,7 @@ def test_bad_bags_one_line_exit_2(bag, tmp_path):
 
 def test_random_soil_slip_sweep_bag(tmp_path, capsys):
     """A bag of another soil (prior left at the preset), recorded with a slip sweep."""
-    from terra_ros.core.testbed import SampleBlock, VirtualTestbed
+    from terra_ros.core.estimator import simulate_slip_sweep
     import numpy as np
 
     rng = np.random.default_rng(4242)
@@ -93,13 +93,7 @@ def test_random_soil_slip_sweep_bag(tmp_path, capsys):
     base = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.2)
     base = replace(base, sensor=replace(base.sensor, enabled=True))
     cfg = replace(base, soil=replace(base.soil, **soil))
-    tb = VirtualTestbed(cfg, seed=12)
-    parts = []
-    for k, sl in enumerate((0.2, 0.5, 0.8)):
-        if k:
-            tb.set_slip(sl)
-        parts.append(tb.advance(5000))
-    blk = SampleBlock.concatenate(parts)
+    blk = simulate_slip_sweep(cfg, (0.2, 0.5, 0.8), 5.0, seed=12)
     out = tmp_path / "sweep"
     write_bag(out, blk, contract_config_dict(base), truth={"soil": asdict(cfg.soil)})
     assert main(["estimate", str(out), "--json"]) == 0

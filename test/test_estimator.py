@@ -14,7 +14,7 @@ import yaml
 from terra_ros.core import model
 from terra_ros.core.config import config_from_contract_yaml, contract_config_dict, load_config
 from terra_ros.core.estimator import (EstimatorParams, OnlineEstimator, Sample, estimate_arrays,
-                                      observability)
+                                      observability, simulate_slip_sweep)
 from terra_ros.core.testbed import SampleBlock, VirtualTestbed, simulate
 
 SOIL = ("kphi_prime", "phi_deg", "K_m")
@@ -170,18 +170,6 @@ def test_fixed_slip_keeps_phi_at_prior_with_honest_std():
     assert cov["phi_deg"] >= 0.9 and cov["K_m"] >= 0.9 and cov["kphi_prime"] >= 0.9, cov
 
 
-def sweep_block(cfg, slips, seg_s, seed, loads=None):
-    tb = VirtualTestbed(cfg, seed=seed)
-    blocks = []
-    for k, sl in enumerate(slips):
-        if k:
-            tb.set_slip(sl)
-        if loads is not None and k:
-            tb.set_load(loads[k])
-        blocks.append(tb.advance(int(round(seg_s * cfg.run.sample_rate_Hz))))
-    return SampleBlock.concatenate(blocks)
-
-
 @pytest.mark.parametrize("preset,load,eta", [("config/smooth_wheel.yaml", 15.0, 0.85),
                                              ("config/grouser_16x10.yaml", 48.0, 1.15)])
 def test_random_soils_recovered_with_a_slip_sweep(preset, load, eta):
@@ -194,7 +182,7 @@ def test_random_soils_recovered_with_a_slip_sweep(preset, load, eta):
         base = sim_cfg(preset, load=load, slip=0.2, eta=eta)
         decl = declared(base)                       # soil_prior = preset values
         cfg = replace(base, soil=replace(base.soil, **soil))
-        blk = sweep_block(cfg, [0.2, 0.5, 0.8], 5.0, seed=7)
+        blk = simulate_slip_sweep(cfg, [0.2, 0.5, 0.8], 5.0, seed=7)
         final, hist = estimate_arrays(decl, blk)
         tr = truth_at(cfg, blk, final.t_s, phase=False)
         check_accuracy(final, tr, omega_tol=0.03)
@@ -223,7 +211,7 @@ def test_random_soil_at_fixed_slip_kphi_omega_amplitude():
 # ---------------------------------------------------------------------------------------
 def test_slip_change_mid_run_is_tracked():
     cfg = sim_cfg("config/smooth_wheel.yaml", slip=0.25)
-    blk = sweep_block(cfg, [0.25, 0.6], 7.0, seed=9)
+    blk = simulate_slip_sweep(cfg, [0.25, 0.6], 7.0, seed=9)
     _, hist = estimate_arrays(declared(cfg), blk)
     before, after = at_time(hist, 6.5), hist[-1]
     for e in (before, after):

@@ -889,6 +889,25 @@ def estimate_arrays(declared_cfg: TestbedConfig, arrays_like, params: EstimatorP
     return est.estimate(), history
 
 
+def simulate_slip_sweep(cfg: TestbedConfig, slips, segment_s: float, seed: int | None = 0,
+                        effects=()):
+    """An identification run: the virtual testbed at each slip in turn for ``segment_s``.
+
+    phi and K separate only when the slip varies (see :func:`observability`); this is the
+    simulated counterpart of ``terra-ros record --slip-steps``.  Returns one SampleBlock.
+    """
+    from .testbed import SampleBlock, VirtualTestbed
+
+    tb = VirtualTestbed(cfg.with_overrides(slip=float(slips[0])), seed=seed, effects=effects)
+    n = int(round(segment_s * cfg.run.sample_rate_Hz))
+    parts = []
+    for k, slip in enumerate(slips):
+        if k:
+            tb.set_slip(float(slip))
+        parts.append(tb.advance(n))
+    return SampleBlock.concatenate(parts)
+
+
 # ---------------------------------------------------------------------------------------
 # observability of the soil parameters at given slips
 # ---------------------------------------------------------------------------------------
