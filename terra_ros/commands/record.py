@@ -194,6 +194,7 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
     if decimate < 1:
         raise ConfigError("decimation factor must be >= 1")
     total = settle_s + duration_s
+    cfg = cfg.with_overrides(duration_s=total)      # the truth records what was simulated
     label = f"record {out.name}"
     t_wall = time.perf_counter()
     block, segments = simulate_schedule(cfg, total, seed=seed, effects=effects, schedule=schedule,

@@ -115,12 +115,16 @@ class BagReplayer:
         st.wall_s = time.monotonic() - t_start
         return st
 
-    def _sleep_until(self, target: float, wall0: float, bag0: int) -> None:
-        """Sleep until ``target`` (monotonic), publishing /clock on the way if enabled."""
+    def _sleep_until(self, target: float, wall0: float, bag0: int, next_ns: int) -> None:
+        """Sleep until ``target`` (monotonic), publishing /clock on the way if enabled.
+
+        The clock never passes ``next_ns``, the log time of the message about to be
+        published, so it stays monotonic and ends exactly at the bag's last message.
+        """
         while True:
             now = time.monotonic()
             if self.clock_pub is not None and now >= self._next_clock:
-                self._publish_clock(bag0 + int((now - wall0) * self.rate * 1e9))
+                self._publish_clock(min(bag0 + int((now - wall0) * self.rate * 1e9), next_ns))
                 self._next_clock = now + self.clock_period
             left = target - now
             if left <= 0:
@@ -181,10 +185,10 @@ class BagReplayer:
             due = wall0 + (log_ns - bag0) * 1e-9 / rate
             now = time.monotonic()
             if due - now > slack:
-                self._sleep_until(due, wall0, bag0)
+                self._sleep_until(due, wall0, bag0, log_ns)
                 now = time.monotonic()
             elif self.clock_pub is not None and now >= self._next_clock:
-                self._publish_clock(bag0 + int((now - wall0) * rate * 1e9))
+                self._publish_clock(min(bag0 + int((now - wall0) * rate * 1e9), log_ns))
                 self._next_clock = now + self.clock_period
             pubs[topic].publish(raw)
             st.messages += 1
