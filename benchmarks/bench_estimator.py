@@ -33,9 +33,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=3, help="best of N for the offline factor")
     ap.add_argument("--accuracy", action="store_true", help="also print accuracy/consistency")
+    ap.add_argument("--bundled", action="store_true",
+                    help="also estimate every bundled bag (bags/) and compare with its /sim/truth")
     args = ap.parse_args()
     if args.accuracy:
         accuracy()
+    if args.bundled:
+        bundled()
     params = EstimatorParams()
     print(f"estimator: filterpy UKF, {params.update_rate_Hz:g} Hz filter updates, 1 kHz input")
     for label, preset, load, slip, eta in CASES:
@@ -138,6 +142,41 @@ def accuracy() -> None:
         print(f"observability at slips {slips}: condition number {o['condition_number']:.3g}, "
               f"corr(phi, K) {o['corr_phi_K']:.5f}, std per filter update: phi {o['std_phi_deg']:.3g} deg, "
               f"ln K {o['std_ln_K']:.3g}, ln k'phi {o['std_ln_kphi']:.3g}")
+
+
+def bundled() -> None:
+    """Final estimates of every bundled bag against its /sim/truth (fixed slip each)."""
+    from pathlib import Path
+
+    from terra_ros.commands.estimate import _truth
+    from terra_ros.core.bagio import read_bag
+
+    names = ("kphi_prime", "phi_deg", "K_m", "amplitude_Pa", "omega_rad_s")
+    inside = {n: [] for n in names}
+    print("bundled bags (final estimate; err in % or deg; * = truth outside 2 sigma; "
+          "h = held near prior):")
+    for path in sorted(p for p in Path("bags").iterdir() if (p / "metadata.yaml").is_file()):
+        bag = read_bag(path)
+        final, _ = estimate_arrays(bag.config, bag)
+        truth = _truth(bag)
+        doc = bag.truth or {}
+        for n in ("amplitude_Pa", "omega_rad_s"):
+            if isinstance(doc.get(n), (int, float)):
+                truth[n] = float(doc[n])
+        cells = []
+        for n in names:
+            if not isinstance(truth.get(n), float):
+                cells.append(f"{n} ?")
+                continue
+            v, s = final.values[n]
+            err = v - truth[n] if n == "phi_deg" else (v / truth[n] - 1) * 100
+            ok = abs(v - truth[n]) <= 2 * s
+            inside[n].append(ok)
+            mark = ("" if ok else "*") + ("h" if n in final.held else "")
+            cells.append(f"{n} {err:+.2f}{mark}")
+        print(f"  {path.name:<16} " + "  ".join(cells))
+    print("  truth inside 2 sigma: " + ", ".join(
+        f"{n} {sum(v)}/{len(v)}" for n, v in inside.items()))
 
 
 if __name__ == "__main__":

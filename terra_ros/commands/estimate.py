@@ -107,8 +107,9 @@ def write_csv(history, path) -> None:
 def _truth(bag) -> dict:
     """Whatever ground truth the bag carries (/sim/), keyed like the estimates."""
     out: dict = {}
-    doc = bag.truth or {}
-    soil = doc.get("soil") if isinstance(doc, dict) else None
+    doc = bag.truth if isinstance(bag.truth, dict) else {}
+    sim = doc.get("simulation") if isinstance(doc.get("simulation"), dict) else {}
+    soil = doc.get("soil") if isinstance(doc.get("soil"), dict) else sim.get("soil")
     if isinstance(soil, dict):
         for n in ("kphi_prime", "phi_deg", "K_m"):
             if isinstance(soil.get(n), (int, float)):
