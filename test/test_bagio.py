@@ -391,3 +391,16 @@ def test_bundled_bag_regenerates_from_the_script(tmp_path):
         np.testing.assert_allclose(getattr(new, f), getattr(old, f), rtol=1e-9, atol=1e-12,
                                    err_msg=f"{f}: bags/ is stale, run scripts/make_bundled_bags.py")
     assert new.config_yaml == old.config_yaml
+
+
+def test_fast_reader_equals_rosbags_reader(small, tmp_path):
+    """read_bag's own MCAP scan yields exactly what rosbags' reader yields."""
+    wanted = list(bagio.CONTRACT_TOPICS) + [bagio.SIM_TRUTH, bagio.SIM_SAMPLES]
+    _write_foreign(tmp_path / "f")                      # uncompressed chunks, other layout
+    for bag in (small[0], tmp_path / "f", *BUNDLED[:1]):
+        fast = bagio._collect_fast(Path(bag), wanted)
+        assert fast is not None, bag
+        assert fast == bagio._collect_rosbags(Path(bag), wanted), bag
+    # a damaged chunk is not read silently: the fast path declines, rosbags names it
+    bad = _make_case("corrupt_chunk", small[0], tmp_path)
+    assert bagio._collect_fast(bad, wanted) is None

@@ -632,14 +632,8 @@ def _read_string(raw: bytes, topic: str) -> str:
         raise BagError(f"{topic}: undecodable std_msgs/String ({_one_line(exc)})") from None
 
 
-def read_bag(path, *, sim: bool = True) -> BagData:
-    """Read a contract bag (see the module docstring); raises :class:`BagError`.
-
-    Samples are paired by identical header stamps across the four measurement topics;
-    samples missing on some topic, duplicated or out-of-order stamps are reported in
-    ``.diagnostics`` (and dropped/sorted).  ``sim=False`` skips the /sim/ topics.
-    """
-    p = _check_path(path)
+def _collect_rosbags(p: Path, wanted: list) -> tuple[dict, dict]:
+    """Raw CDR of the wanted topics in log-time order, through rosbags (validating)."""
     reader = _open_reader(p)
     try:
         by_topic = {}
@@ -652,16 +646,14 @@ def read_bag(path, *, sim: bool = True) -> BagData:
             if got != {want}:
                 raise BagError(f"{p}: topic {topic} has type {', '.join(sorted(got))}, "
                                f"the contract requires {want}")
-        wanted = list(CONTRACT_TOPICS) + ([SIM_TRUTH, SIM_SAMPLES] if sim else [])
         conns = [c for t in wanted for c in by_topic.get(t, [])
                  if t not in SIM_TOPICS or c.msgtype == SIM_TOPICS[t]]
         raws: dict[str, list] = {t: [] for t in wanted}
-        sample_times: list[int] = []
+        times: dict[str, list] = {t: [] for t in wanted}
         try:
             for conn, stamp, raw in reader.messages(connections=conns):
                 raws[conn.topic].append(raw)
-                if conn.topic == SIM_SAMPLES:
-                    sample_times.append(int(stamp))
+                times[conn.topic].append(int(stamp))
         except Exception as exc:
             raise BagError(f"{p}: corrupt or truncated bag ({_one_line(exc)})") from None
         for c in conns:
@@ -671,6 +663,142 @@ def read_bag(path, *, sim: bool = True) -> BagData:
                                f"{expected} messages in metadata.yaml)")
     finally:
         reader.close()
+    return raws, times
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _NotFast(Exception):
+    pass
+
+
+def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
+    """The same as :func:`_collect_rosbags` for a well-formed single-file MCAP bag, ~3x faster.
+
+    Scans the MCAP records directly (chunk CRCs checked, counts compared with metadata.yaml).
+    Returns None on anything it does not expect, and the rosbags path takes over (and names
+    the problem if there is one).
+    """
+    from binascii import crc32
+    u16, u32, u64 = struct.Struct("<H").unpack_from, struct.Struct("<I").unpack_from, \
+        struct.Struct("<Q").unpack_from
+    try:
+        meta = yaml.load((p / "metadata.yaml").read_text(), Loader=_YAML_LOADER)
+        meta = meta["rosbag2_bagfile_information"]
+        files = meta["relative_file_paths"]
+        if (meta.get("storage_identifier") != "mcap" or meta.get("compression_mode")
+                or len(files) != 1):
+            return None
+        types, counts = {}, {}
+        for t in meta["topics_with_message_count"]:
+            tm = t["topic_metadata"]
+            if tm["name"] in types or tm.get("serialization_format") != "cdr":
+                return None
+            types[tm["name"]] = tm["type"]
+            counts[tm["name"]] = int(t["message_count"])
+        if any(types.get(t) != want for t, want in CONTRACT_TOPICS.items()):
+            return None
+        topics = [t for t in wanted if t in types and (t not in SIM_TOPICS or types[t] == SIM_TOPICS[t])]
+        f = p / files[0]
+        if f.stat().st_size > 2**31:
+            return None
+        buf = f.read_bytes()
+    except Exception:
+        return None
+    if len(buf) < 30 or buf[:8] != _MCAP_MAGIC or buf[-8:] != _MCAP_MAGIC:
+        return None
+    schema_names: dict[int, str] = {}
+    chan_topic: dict[int, str] = {}
+    raws: dict[str, list] = {t: [] for t in wanted}
+    times: dict[str, list] = {t: [] for t in wanted}
+
+    def string(b, o):
+        (n,) = u32(b, o)
+        return b[o + 4:o + 4 + n].decode(), o + 4 + n
+
+    def scan(b, pos: int, end: int, top: bool) -> None:
+        while pos < end:
+            op = b[pos]
+            (ln,) = u64(b, pos + 1)
+            body, nxt = pos + 9, pos + 9 + ln
+            if nxt > end:
+                raise _NotFast
+            if op == 0x05:
+                topic = chan_topic.get(u16(b, body)[0])
+                if topic is not None:
+                    raws[topic].append(b[body + 22:nxt])
+                    times[topic].append(u64(b, body + 6)[0])
+            elif op == 0x03:
+                (sid,) = u16(b, body)
+                schema_names[sid], _ = string(b, body + 2)
+            elif op == 0x04:
+                cid, sid = u16(b, body)[0], u16(b, body + 2)[0]
+                topic, o = string(b, body + 4)
+                enc, _ = string(b, o)
+                if topic in topics:
+                    if enc != "cdr" or schema_names.get(sid) != types[topic]:
+                        raise _NotFast
+                    chan_topic[cid] = topic
+            elif op == 0x06 and top:
+                (usize,) = u64(b, body + 16)
+                (crc,) = u32(b, body + 24)
+                comp, o = string(b, body + 28)
+                (rsize,) = u64(b, o)
+                rec = b[o + 8:o + 8 + rsize]
+                if comp == "zstd":
+                    try:
+                        from compression import zstd
+                    except ImportError:
+                        from backports import zstd
+                    inner = zstd.decompress(rec)
+                elif comp == "lz4":
+                    import lz4.frame
+                    inner = lz4.frame.decompress(rec)
+                elif comp == "":
+                    inner = rec
+                else:
+                    raise _NotFast
+                if len(inner) != usize or (crc and crc32(inner) != crc):
+                    raise _NotFast
+                scan(inner, 0, len(inner), False)
+            elif op == 0x0F and top:
+                return
+            pos = nxt
+        if top:
+            raise _NotFast                        # no DataEnd record
+
+    try:
+        scan(buf, 8, len(buf) - 8, True)
+    except Exception:
+        return None
+    for t in topics:
+        if len(raws[t]) != counts[t]:
+            return None
+        ts = times[t]
+        if any(a > b for a, b in zip(ts, ts[1:])):      # log-time order, as rosbags yields
+            order = sorted(range(len(ts)), key=ts.__getitem__)
+            raws[t] = [raws[t][k] for k in order]
+            times[t] = [ts[k] for k in order]
+    return raws, times
+
+
+def read_bag(path, *, sim: bool = True) -> BagData:
+    """Read a contract bag (see the module docstring); raises :class:`BagError`.
+
+    Samples are paired by identical header stamps across the four measurement topics;
+    samples missing on some topic, duplicated or out-of-order stamps are reported in
+    ``.diagnostics`` (and dropped/sorted).  ``sim=False`` skips the /sim/ topics.
+    """
+    p = _check_path(path)
+    wanted = list(CONTRACT_TOPICS) + ([SIM_TRUTH, SIM_SAMPLES] if sim else [])
+    fast = _collect_fast(p, wanted)
+    if fast is None:                      # anything unusual: rosbags reads it (or names the error)
+        raws, log_times = _collect_rosbags(p, wanted)
+    else:
+        raws, log_times = fast
+    sample_times = log_times.get(SIM_SAMPLES, [])
 
     if not raws[CONFIG]:
         raise BagError(f"{p}: no message on {CONFIG} (the declared configuration)")
