@@ -100,7 +100,9 @@ BAD = [
     ("negative load", lambda t: ["--config", SMOOTH, "--load", -5], "rig.normal_load_N"),
     ("nan load", lambda t: ["--config", SMOOTH, "--load", "nan"], "rig.normal_load_N"),
     ("load beyond the soil", lambda t: ["--config", SMOOTH, "--load", 1e5], "cannot carry"),
+    ("load below resolution", lambda t: ["--config", SMOOTH, "--load", 1e-12], "resolution"),
     ("zero duration", lambda t: ["--config", SMOOTH, "--duration", 0], "run.duration_s"),
+    ("duration beyond memory", lambda t: ["--config", SMOOTH, "--duration", 1e9], "--duration"),
     ("window reversed", lambda t: ["--config", SMOOTH, "--duration", 2, "--window", 1.5, 0.5], "--window"),
     ("window past the end", lambda t: ["--config", SMOOTH, "--duration", 2, "--window", 1, 5], "--window"),
     ("plot dir missing", lambda t: ["--config", SMOOTH, "--duration", 1, "--plot", t / "no" / "x.png"], "--plot"),
@@ -109,9 +111,22 @@ BAD = [
 ]
 
 
+@pytest.fixture(scope="module")
+def bad_runs(tmp_path_factory):
+    """All bad-input runs at once (each is a short-lived process; they overlap on the cores)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(case):
+        name, argv, _ = case
+        return name, sim(*argv(tmp_path_factory.mktemp("bad")))
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        return dict(pool.map(one, BAD))
+
+
 @pytest.mark.parametrize("name,argv,needle", BAD, ids=[b[0] for b in BAD])
-def test_bad_input_is_one_line_error(tmp_path, name, argv, needle):
-    res = sim(*argv(tmp_path))
+def test_bad_input_is_one_line_error(bad_runs, name, argv, needle):
+    res = bad_runs[name]
     assert res.returncode != 0
     assert "Traceback" not in res.stderr
     lines = res.stderr.strip().splitlines()

@@ -37,8 +37,17 @@ def _one_line_error(message: str):
     sys.exit(2)
 
 
+#: one run is held in memory (about 100 bytes per sample): a cap keeps it well inside RAM
+MAX_SAMPLES = 50_000_000
+
+
 def _check_args(args, cfg) -> None:
     from ..cli import CommandError
+
+    n = cfg.run.duration_s * cfg.run.sample_rate_Hz
+    if n > MAX_SAMPLES:
+        raise CommandError(f"--duration {cfg.run.duration_s:g} s at {cfg.run.sample_rate_Hz:g} Hz "
+                           f"is {n:.3g} samples, more than {MAX_SAMPLES:.0e} in one run")
 
     if args.window is not None:
         t0, t1 = args.window
@@ -59,6 +68,7 @@ def build_testbed(args):
     if args.sensor:
         from dataclasses import replace
         cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
+    _check_args(args, cfg)
     effects = ()
     if args.model == "augmented":
         from ..core.augmented import augmented_effects
@@ -71,7 +81,6 @@ def run(args) -> int:
 
     t0 = time.perf_counter()        # the real-time factor includes the force-table set-up
     cfg, tb = build_testbed(args)
-    _check_args(args, cfg)
     n = int(round(cfg.run.duration_s * cfg.run.sample_rate_Hz))
     block = tb.advance(n)
     wall = time.perf_counter() - t0

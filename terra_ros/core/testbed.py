@@ -80,7 +80,11 @@ def static_sinkage(cfg: TestbedConfig, slip: float | None = None, load_N: float 
     if f(zmax) < 0:
         raise SimulationError(f"the soil cannot carry {W} N before the wheel sinks beyond "
                               f"its radius (eta*z > r): lower the load or stiffen the soil")
-    return float(optimize.brentq(f, 1e-9, zmax, xtol=1e-12))
+    z_lo = 1e-9
+    if f(z_lo) >= 0:
+        raise SimulationError(f"a load of {W:g} N sinks the wheel less than {z_lo:g} m: "
+                              "below the model's resolution, raise the load")
+    return float(optimize.brentq(f, z_lo, zmax, xtol=1e-12))
 
 
 class _Tables:
