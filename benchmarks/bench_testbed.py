@@ -67,6 +67,20 @@ def bench_run(cfg, duration_s: float, repeat: int) -> dict:
     }
 
 
+def bench_stream(cfg, duration_s: float, block: int, repeat: int) -> dict:
+    """advance() in small blocks, as the wheel_sim node does (10 ms timer at 1 kHz: 10)."""
+    n = int(round(duration_s * cfg.run.sample_rate_Hz)) // block * block
+    best = float("inf")
+    for _ in range(repeat):
+        tb = VirtualTestbed(cfg, seed=0)
+        t0 = time.perf_counter()
+        for _ in range(n // block):
+            tb.advance(block)
+        best = min(best, time.perf_counter() - t0)
+    return {"preset": cfg.name, "block": block, "rtf": n / cfg.run.sample_rate_Hz / best,
+            "us_per_call": 1e6 * best / (n // block)}
+
+
 def _best(fn, repeat: int, inner: int) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -108,9 +122,11 @@ def main(argv=None) -> int:
     cases = _cases()
     runs = [bench_run(cfg, args.duration, args.repeat) for cfg in cases]
     forces = [bench_forces(cfg, args.repeat) for cfg in cases[:2]]
+    stream = [bench_stream(cfg, min(args.duration, 5.0), b, args.repeat)
+              for cfg in cases[:2] for b in (10, 100)]
     if args.json:
-        print(json.dumps({"runs": runs, "forces": forces, "load_average": os.getloadavg()[0]},
-                         indent=1))
+        print(json.dumps({"runs": runs, "stream": stream, "forces": forces,
+                          "load_average": os.getloadavg()[0]}, indent=1))
         return 0
     load = os.getloadavg()
     print(f"virtual testbed, {args.duration:g} s at 1 kHz, best of {args.repeat} "
@@ -121,6 +137,11 @@ def main(argv=None) -> int:
         print(f"{r['preset']:<40} {r['setup_s'] * 1e3:7.1f}ms {r['run_s'] * 1e3:7.1f}ms "
               f"{r['rtf_including_setup']:9.0f}x ({r['rtf_including_setup_median']:4.0f}x) "
               f"{r['rtf_excluding_setup']:7.0f}x ({r['rtf_excluding_setup_median']:4.0f}x)")
+    print()
+    print("streaming: advance() in blocks (the wheel_sim node's 10 ms timer at 1 kHz = 10)")
+    for r in stream:
+        print(f"{r['preset']:<40} blocks of {r['block']:>3}: {r['us_per_call']:7.0f}us per call "
+              f"{r['rtf']:7.0f}x")
     print()
     print("one force evaluation with the model (Eqs. 4.9-4.11, 48 Gauss-Legendre nodes)")
     print(f"{'preset':<40} {'wheel_forces scalar':>20} {'batch / state':>14} "

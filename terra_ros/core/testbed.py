@@ -136,6 +136,10 @@ class _Tables:
         amp = model.density_amplitude(lc, d, cfg.soil) if d.enabled else np.zeros_like(lc)
         self.a_gamma = amp.tolist()
         self.amp_max = float(np.max(amp))
+        # numpy copies for the vectorised output step (the lists serve the scalar loop)
+        self.arrays = {"f0z": fp.normal_force_N, "f0x": fp.drawbar_pull_N, "t0": fp.torque_Nm,
+                       "gz": fp.gain_normal_m2, "gx": fp.gain_drawbar_m2, "gt": fp.gain_torque_m3,
+                       "a_gamma": amp, "theta_f": fp.theta_f, "span": fp.theta_f - fp.theta_r}
         # grouser passive-stress partial sums Q_c(z, d), c = 1 .. c_max (see class docstring)
         self.grouser = cfg.wheel.has_grousers and d.enabled and d.kg_prime > 0
         if self.grouser:
@@ -175,15 +179,15 @@ class _Tables:
         i = np.clip(x.astype(np.int64), 0, self.nz - 2)
         fr = x - i
 
-        def lerp(tab):
-            arr = np.asarray(tab)
+        def lerp(name):
+            arr = self.arrays[name]
             return arr[i] + fr * (arr[i + 1] - arr[i])
 
-        amp = lerp(self.a_gamma)
+        amp = lerp("a_gamma")
         if self.grouser:
             period = self.psi_period
-            tfz = lerp(self.theta_f)
-            span = lerp(self.span)
+            tfz = lerp("theta_f")
+            span = lerp("span")
             dd = np.mod(np.mod(wheel_angle_rad, period) + tfz, period)
             inside = span >= dd
             c = np.clip(np.floor((span - dd) / period).astype(np.int64) + 1, 1, self.c_max)
@@ -435,14 +439,14 @@ class VirtualTestbed:
         ze = out_z + zoff[0:2 * n:2] if has_fx else out_z
         idx, fr, out_amp = tb.lookup(ze, ang_half[0:2 * n:2])
 
-        def lerp(tab):
-            arr = np.asarray(tab)
+        def lerp(name):
+            arr = tb.arrays[name]
             return arr[idx] + fr * (arr[idx + 1] - arr[idx])
         dp = out_amp * np.asarray(sin_arg[0:2 * n:2]) + extra[0:2 * n:2]
         sc = scale[0:2 * n:2]
-        fz = sc * lerp(tb.f0z) + dp * lerp(tb.gz)
-        fx = sc * lerp(tb.f0x) + dp * lerp(tb.gx)
-        tq = sc * lerp(tb.t0) + dp * lerp(tb.gt)
+        fz = sc * lerp("f0z") + dp * lerp("gz")
+        fx = sc * lerp("f0x") + dp * lerp("gx")
+        tq = sc * lerp("t0") + dp * lerp("gt")
         if clip:
             neg = dp < 0
             if np.any(neg):
