@@ -177,6 +177,22 @@ def test_table_band_does_not_change_results(monkeypatch):
         assert np.max(np.abs(a - b)) < 1e-3 * np.std(a), ch
 
 
+@pytest.mark.parametrize("rate", [200.0, 50.0, 20.0])
+def test_other_sample_rates_give_the_same_run(rate):
+    """CONTRACT: other rates must work.  Coarse samples are integrated in sub-steps, so the
+    samples are those of the 1 kHz run at the coarser times."""
+    cfg = GROUSER.with_overrides(duration_s=6.0)
+    slow = replace(cfg, run=replace(cfg.run, sample_rate_Hz=rate),
+                   sensor=replace(cfg.sensor, filter_cutoff_Hz=min(5.0, rate / 4)))
+    ref, blk = simulate(cfg), simulate(slow)
+    assert len(blk) == int(6.0 * rate)
+    np.testing.assert_allclose(np.diff(blk.t_s), 1.0 / rate, rtol=1e-9)
+    stride = int(round(1000.0 / rate))
+    for ch in CHANNELS:
+        a, b = getattr(ref, ch)[::stride], getattr(blk, ch)
+        assert np.max(np.abs(a - b)) < 2e-3 * np.std(a), ch
+
+
 # --------------------------------------------------------------------------------------
 # frequencies from spectra of simulated output
 # --------------------------------------------------------------------------------------

@@ -30,6 +30,8 @@ CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
 
 #: force tables reach Z_BAND times the static (or present) sinkage, see _build_tables
 Z_BAND = 1.5
+#: longest RK4 step [s]; coarser sample intervals are split into equal sub-steps
+MAX_STEP_S = 2e-3
 
 
 class SimulationError(RuntimeError):
@@ -250,6 +252,7 @@ class VirtualTestbed:
         self.cfg = cfg
         self.effects = list(effects)     # undeclared physics, see terra_ros.core.effects
         self.dt = 1.0 / cfg.run.sample_rate_Hz
+        self.substeps = max(1, math.ceil(self.dt / MAX_STEP_S - 1e-9))
         self.n = 0                       # samples produced so far
         self.t = 0.0
         self.z = cfg.rig.initial_sinkage_m
@@ -309,17 +312,20 @@ class VirtualTestbed:
         ng = cfg.wheel.grouser_count
         omega = self.omega
         n = int(n_samples)
-        # time-only quantities, at whole and half steps
-        k = np.arange(2 * n + 1) * 0.5
+        m = self.substeps                # RK4 steps per sample (1 at rates >= 500 Hz)
+        hs = dt / m                      # RK4 step
+        # time-only quantities, at whole and half RK4 steps; samples every 2 m entries
+        k = np.arange(2 * n * m + 1) * 0.5
         if grouser:
-            ang = self.wheel_angle + ww * dt * k
+            ang = self.wheel_angle + ww * hs * k
             arg = ng * ang + phi0
         else:
-            arg = self.phase_time + omega * dt * k + phi0
+            arg = self.phase_time + omega * hs * k + phi0
         sin_arg = np.sin(arg).tolist()
-        t_half = (self.n + k) * dt
-        x_half = self.terrain_x + self.carriage_speed * dt * k
-        ang_half = self.wheel_angle + ww * dt * k
+        t_half = self.n * dt + k * hs
+        x_half = self.terrain_x + self.carriage_speed * hs * k
+        ang_half = self.wheel_angle + ww * hs * k
+        smp = slice(0, 2 * n * m, 2 * m)
         scale = np.ones_like(k); extra = np.zeros_like(k); zoff = np.zeros_like(k)
         fric = []
         for e in self.effects:
@@ -415,35 +421,35 @@ class VirtualTestbed:
             c00 = cz_flat[b]; c01 = cz_flat[b + 1]; c10 = cz_flat[b + nu]; c11 = cz_flat[b + nu + 1]
             return (c00 + fu * (c01 - c00)) * (1 - fc) + (c10 + fu * (c11 - c10)) * fc
 
-        hdt = 0.5 * dt
-        sixth = dt / 6.0
+        hdt = 0.5 * hs
+        sixth = hs / 6.0
         try:
             for s in range(n):
-                h = 2 * s
                 out_z[s] = z
-                # classical RK4 on (z, v)
-                k1v = accel(z, v, h)
-                k2z = v + hdt * k1v
-                k2v = accel(z + hdt * v, k2z, h + 1)
-                k3z = v + hdt * k2v
-                k3v = accel(z + hdt * k2z, k3z, h + 1)
-                k4z = v + dt * k3v
-                k4v = accel(z + dt * k3z, k4z, h + 2)
-                z += sixth * (v + 2 * k2z + 2 * k3z + k4z)
-                v += sixth * (k1v + 2 * k2v + 2 * k3v + k4v)
+                for h in range(2 * m * s, 2 * m * (s + 1), 2):
+                    # classical RK4 on (z, v)
+                    k1v = accel(z, v, h)
+                    k2z = v + hdt * k1v
+                    k2v = accel(z + hdt * v, k2z, h + 1)
+                    k3z = v + hdt * k2v
+                    k3v = accel(z + hdt * k2z, k3z, h + 1)
+                    k4z = v + hs * k3v
+                    k4v = accel(z + hs * k3z, k4z, h + 2)
+                    z += sixth * (v + 2 * k2z + 2 * k3z + k4z)
+                    v += sixth * (k1v + 2 * k2v + 2 * k3v + k4v)
                 if not (z == z):  # NaN guard
                     raise SimulationError("simulation diverged (sinkage is NaN)")
         except _OutOfTable as exc:
             return self._retry_wider(n, exc.z)
         # outputs from the tables at the sample states (vectorised, same interpolation)
-        ze = out_z + zoff[0:2 * n:2] if has_fx else out_z
-        idx, fr, out_amp = tb.lookup(ze, ang_half[0:2 * n:2])
+        ze = out_z + zoff[smp] if has_fx else out_z
+        idx, fr, out_amp = tb.lookup(ze, ang_half[smp])
 
         def lerp(name):
             arr = tb.arrays[name]
             return arr[idx] + fr * (arr[idx + 1] - arr[idx])
-        dp = out_amp * np.asarray(sin_arg[0:2 * n:2]) + extra[0:2 * n:2]
-        sc = scale[0:2 * n:2]
+        dp = out_amp * np.sin(arg[smp]) + extra[smp]
+        sc = scale[smp]
         fz = sc * lerp("f0z") + dp * lerp("gz")
         fx = sc * lerp("f0x") + dp * lerp("gx")
         tq = sc * lerp("t0") + dp * lerp("gt")
@@ -461,7 +467,7 @@ class VirtualTestbed:
             wheel_angle_rad=angle, wheel_speed_rad_s=np.full(n, ww),
             carriage_speed_m_s=np.full(n, self.carriage_speed),
             amplitude_Pa=out_amp, omega_rad_s=np.full(n, omega),
-            phase_arg_rad=np.asarray(arg[0:2 * n:2]), slip=np.full(n, self.slip),
+            phase_arg_rad=np.asarray(arg[smp]), slip=np.full(n, self.slip),
             normal_load_N=np.full(n, W))
         # advance the clock
         self.z, self.v = z, v
