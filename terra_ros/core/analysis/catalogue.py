@@ -274,8 +274,9 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
             add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
                                k * ww, "angle", multiple=k, evidence=ev_txt))
         elif lab.startswith("grouser passing"):
-            m = cfg.wheel.grouser_count * (2 if "x2" in lab else 1)
-            add(PressureFamily("thesis_oscillation" + ("_x2" if "x2" in lab else ""), m * ww,
+            h = int(lab.rsplit("x", 1)[-1]) if lab.startswith("grouser passing x") else 1
+            m = cfg.wheel.grouser_count * h
+            add(PressureFamily("thesis_oscillation" + (f"_x{h}" if h > 1 else ""), m * ww,
                                "angle", multiple=m, evidence=ev_txt,
                                law="grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)"))
         elif lab.startswith("smooth-wheel ripple, Eq. 4.22"):

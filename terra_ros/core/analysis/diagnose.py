@@ -78,7 +78,7 @@ def run_frequencies(data: RunData) -> list:
     if cfg.wheel.has_grousers:
         ng = cfg.wheel.grouser_count
         out.append((f"grouser passing n_g*omega_w (n_g={ng})", ng * ww))
-        out.append((f"grouser passing x2", 2 * ng * ww))
+        out += [(f"grouser passing x{k}", k * ng * ww) for k in (2, 3)]
     else:
         out.append(("smooth-wheel ripple, Eq. 4.22 (-36.9 i + 36.5)", float(-36.9 * slip + 36.5)))
         kappa = cfg.dynamic.ripple_wavenumber_rad_per_m

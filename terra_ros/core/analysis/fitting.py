@@ -147,7 +147,10 @@ class Evaluator:
         self.n_sims += 1
         k = self.data.decimation
         try:
-            blk = VirtualTestbed(cfg, seed=None, effects=effects).advance(self.data.n * k)
+            tb = VirtualTestbed(cfg, seed=None, effects=effects)
+            # the run starts where the data start: the grouser phase is the measured angle
+            tb.wheel_angle = float(self.data.wheel_angle_rad[0])
+            blk = tb.advance(self.data.n * k)
         except (SimulationError, tm.ModelError, ValueError):
             return None
         out = {}
