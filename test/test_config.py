@@ -77,6 +77,7 @@ BAD_VALUES = [
     ("contact.eta", 60.0, "contact.eta"),         # eta * initial sinkage beyond the wheel
     ("contact.b1", -5.0, "contact.b1"),           # theta_m = (b0 + b1 i) theta_f <= 0
     ("contact.b0", 0.95, "contact.b0"),           # theta_m beyond theta_f
+    ("contact.b0", -0.1, "contact.b0"),
     ("rig.initial_sinkage_m", 0.2, "rig.initial_sinkage_m"),
     ("rig.moving_mass_kg", 0.0, "rig.moving_mass_kg"),
     ("rig.normal_load_N", -15.0, "rig.normal_load_N"),

@@ -354,9 +354,10 @@ def validate(cfg: TestbedConfig) -> None:
     _require(c.eta > 0, "contact.eta", "must be > 0", c.eta)
     _require(c.eta * g.initial_sinkage_m < w.radius_m, "contact.eta",
              "times rig.initial_sinkage_m reaches beyond wheel.radius_m", c.eta)
+    _require(c.b0 > 0, "contact.b0", "must be > 0", c.b0)
     _require(c.b0 + c.b1 * max(r.slip, 0.0) > 0, "contact.b1",
              "makes the peak-stress angle b0 + b1*i non-positive", c.b1)
-    _require(c.b0 > 0 and c.b0 + c.b1 * max(r.slip, 0.0) < 1.0, "contact.b0",
+    _require(c.b0 + c.b1 * max(r.slip, 0.0) < 1.0, "contact.b0",
              "and b1 must put the peak-stress angle inside the contact (0 < b0 + b1*i < 1)", c.b0)
     _require(d.ka_prime >= 0, "dynamic.ka_prime", "must be >= 0", d.ka_prime)
     _require(d.kg_prime >= 0, "dynamic.kg_prime", "must be >= 0", d.kg_prime)
