@@ -21,8 +21,9 @@ def add_parser(sub):
                    help="how long --wait-for-subscribers waits (default 10 s)")
     p.add_argument("--delay", type=float, default=0.0, metavar="S",
                    help="sleep S seconds after creating the publishers (discovery)")
-    p.add_argument("--linger", type=float, default=0.5, metavar="S",
-                   help="keep the publishers S seconds after the last message (default 0.5)")
+    p.add_argument("--linger", type=float, default=5.0, metavar="S",
+                   help="after the last message, wait up to S seconds for reliable subscribers "
+                        "to acknowledge everything (default 5)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return p
 

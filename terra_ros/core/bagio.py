@@ -351,6 +351,28 @@ def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, sampl
             write(conn, stamp, mv[k * L:(k + 1) * L])
 
 
+def _chunk(b, body: int):
+    """(uncompressed size, crc, decompressed records) of the MCAP Chunk record at ``body``.
+
+    The records are None for a compression this module does not know.
+    """
+    usize, crc = struct.unpack_from("<QI", b, body + 16)
+    (clen,) = struct.unpack_from("<I", b, body + 28)
+    comp = bytes(b[body + 32:body + 32 + clen]).decode()
+    (rsize,) = struct.unpack_from("<Q", b, body + 32 + clen)
+    rec = b[body + 40 + clen:body + 40 + clen + rsize]
+    if comp == "zstd":
+        try:
+            from compression import zstd          # Python >= 3.14
+        except ImportError:
+            from backports import zstd            # rosbags' own dependency
+        return usize, crc, zstd.decompress(rec)
+    if comp == "lz4":
+        import lz4.frame
+        return usize, crc, lz4.frame.decompress(rec)
+    return usize, crc, (bytes(rec) if comp == "" else None)
+
+
 def add_chunk_crcs(mcap_path) -> int:
     """Fill in the uncompressed-data CRC32 of every MCAP chunk (rosbags writes 0 = none).
 
@@ -359,11 +381,6 @@ def add_chunk_crcs(mcap_path) -> int:
     Returns the number of chunks patched.
     """
     from binascii import crc32
-
-    try:
-        from compression import zstd          # Python >= 3.14
-    except ImportError:
-        from backports import zstd            # rosbags' own dependency
 
     patched = 0
     with open(mcap_path, "r+b") as f:
@@ -376,16 +393,8 @@ def add_chunk_crcs(mcap_path) -> int:
             if op == 0x0F:                        # DataEnd: the summary follows
                 break
             if op == 0x06:
-                usize, crc = struct.unpack_from("<QI", data, body + 16)
-                (clen,) = struct.unpack_from("<I", data, body + 28)
-                comp = data[body + 32:body + 32 + clen].decode()
-                (rsize,) = struct.unpack_from("<Q", data, body + 32 + clen)
-                rec = data[body + 40 + clen:body + 40 + clen + rsize]
-                if comp not in ("", "zstd"):
-                    pos = body + length
-                    continue
-                raw = zstd.decompress(rec) if comp == "zstd" else rec
-                if crc == 0 and len(raw) == usize:
+                usize, crc, raw = _chunk(data, body)
+                if raw is not None and crc == 0 and len(raw) == usize:
                     f.seek(body + 24)
                     f.write(struct.pack("<I", crc32(raw)))
                     patched += 1
@@ -742,23 +751,8 @@ def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
                         raise _NotFast
                     chan_topic[cid] = topic
             elif op == 0x06 and top:
-                (usize,) = u64(b, body + 16)
-                (crc,) = u32(b, body + 24)
-                comp, o = string(b, body + 28)
-                (rsize,) = u64(b, o)
-                rec = b[o + 8:o + 8 + rsize]
-                if comp == "zstd":
-                    try:
-                        from compression import zstd
-                    except ImportError:
-                        from backports import zstd
-                    inner = zstd.decompress(rec)
-                elif comp == "lz4":
-                    import lz4.frame
-                    inner = lz4.frame.decompress(rec)
-                elif comp == "":
-                    inner = rec
-                else:
+                usize, crc, inner = _chunk(b, body)
+                if inner is None:
                     raise _NotFast
                 if len(inner) != usize or (crc and crc32(inner) != crc):
                     raise _NotFast

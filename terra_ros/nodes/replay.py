@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from ..core import bagio
 
-DEFAULT_STREAM_DEPTH = 1000
+DEFAULT_STREAM_DEPTH = 10000      # ~10 s of a 1 kHz topic: room for a slow reliable reader
 
 
 @dataclass
@@ -99,6 +99,16 @@ class BagReplayer:
         msg.clock.sec = int(bag_ns // 1_000_000_000)
         msg.clock.nanosec = int(bag_ns % 1_000_000_000)
         self.clock_pub.publish(msg)
+
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s`` in all) until reliable subscribers acknowledged everything."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout_s
+        ok = True
+        for pub in self.publishers.values():
+            left = max(deadline - time.monotonic(), 0.0)
+            ok &= bool(pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))))
+        return ok
 
     # -- playback ---------------------------------------------------------------------------
     def play(self) -> ReplayStats:
@@ -231,7 +241,9 @@ def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = Fal
                 f"{', /clock' if clock else ''}")
             stats = rep.play()
             if not stats.interrupted and linger_s > 0:
-                time.sleep(linger_s)         # let reliable writers deliver the tail
+                # let reliable writers deliver the tail before the publishers go away
+                if not rep.wait_for_acks(linger_s):
+                    log(f"replay: not every subscriber acknowledged within {linger_s:g} s")
         except KeyboardInterrupt:
             rep.stats.interrupted = True
             stats = rep.stats
