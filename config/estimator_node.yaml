@@ -1,0 +1,15 @@
+# ROS 2 parameters of the estimator node (terra_ros.nodes.estimator):
+#   estimator --ros-args --params-file config/estimator_node.yaml
+# The filter's own tuning lives in estimator_params (config/estimator.yaml).
+estimator:
+  ros__parameters:
+    estimator_params: estimator.yaml   # a path, or a name in share/terra_ros/config; '' = defaults
+    publish_rate_Hz: 20.0              # /terra/estimate/*, /terra/predicted/*, /terra/residual/*
+    diagnostics_period_s: 0.5          # /diagnostics, steady clock (also when the data stops)
+    topic_timeout_s: 2.0               # a measurement topic silent this long is reported
+    event_hold_s: 5.0                  # resets / rejected / unpaired stay reported this long
+    max_pending: 500                   # incomplete stamps kept while pairing (0.5 s at 1 kHz)
+    drain_budget: 2000                 # queued measurement messages taken per executor callback
+    qos_depth: 2000                    # history depth of the measurement subscriptions
+    diagnostics_name: terra_ros/estimator
+    use_sim_time: false                # true with a /clock source (wheel_sim publish_clock, bag --clock)

@@ -1,0 +1,121 @@
+"""Thin ROS 2 shell over the pure core (rclpy is imported only in this package).
+
+* :mod:`terra_ros.nodes.wheel_sim` -- the virtual testbed as a node (CONTRACT.md topics).
+* :mod:`terra_ros.nodes.estimator` -- the online estimator as a node.
+* :mod:`terra_ros.nodes.msgs` -- message <-> core conversions (no DDS needed to test them).
+
+The helpers here are shared by the nodes: locating a bundled YAML file both in a colcon
+install (``share/terra_ros/config``) and in a source checkout / venv (``<repo>/config``),
+and running a node until Ctrl-C / SIGTERM without a traceback.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+REPO_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+
+
+def config_dirs() -> list[Path]:
+    """Directories searched for bundled YAML files, most specific first."""
+    dirs: list[Path] = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("terra_ros")) / "config")
+    except Exception:  # not installed through colcon/ament: fall back to the checkout
+        pass
+    # a venv install of the package puts data_files under <prefix>/share/terra_ros/config
+    dirs.append(Path(sys.prefix) / "share" / "terra_ros" / "config")
+    dirs.append(REPO_CONFIG_DIR)
+    return dirs
+
+
+def resolve_config(name: str) -> Path:
+    """An existing path as given, else ``name`` looked up in :func:`config_dirs`.
+
+    Raises FileNotFoundError naming every place that was searched.
+    """
+    p = Path(name).expanduser()
+    if p.is_file():
+        return p
+    if not p.is_absolute():
+        for d in config_dirs():
+            cand = d / p
+            if cand.is_file():
+                return cand
+            if cand.suffix == "" and cand.with_suffix(".yaml").is_file():
+                return cand.with_suffix(".yaml")
+    searched = ", ".join(str(d) for d in config_dirs())
+    raise FileNotFoundError(f"config file not found: {name} (searched the working directory, {searched})")
+
+
+def wants_help(argv: list[str]) -> bool:
+    """``-h/--help`` given outside the ``--ros-args`` section."""
+    user = []
+    in_ros = False
+    for a in argv[1:]:
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif not in_ros:
+            user.append(a)
+    return "-h" in user or "--help" in user
+
+
+def usage(prog: str, summary: str, params_file: str, params: dict) -> str:
+    """``--help`` text of a node: how to pass parameters and what they are."""
+    rows = "\n".join(f"  {k:<20} {v[1]}" + ("" if v[0] is None else f" [{v[0]}]")
+                     for k, v in params.items())
+    return (f"usage: {prog} [--ros-args -p NAME:=VALUE ... --params-file {params_file}]\n\n"
+            f"{summary}\nParameters:\n{rows}")
+
+
+def node_main(make_node, prog: str, help_text: str, argv: list[str] | None = None) -> int:
+    """Entry point of a node executable: ``--help`` or spin."""
+    argv = list(sys.argv if argv is None else argv)
+    if wants_help(argv):
+        print(help_text)
+        return 0
+    return spin_node(make_node, prog, argv)
+
+
+def spin_node(make_node, prog: str, argv: list[str] | None = None) -> int:
+    """rclpy.init, build the node, spin until shutdown.
+
+    Ctrl-C/SIGTERM exit cleanly (0); a configuration the node cannot start with is one
+    line ``<prog>: error: ...`` and exit code 2, never a traceback.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from ..core.config import ConfigError
+    from ..core.model import ModelError
+    from ..core.testbed import SimulationError
+
+    argv = list(sys.argv if argv is None else argv)
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, ModelError, SimulationError, FileNotFoundError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError:
+        if rclpy.ok():          # a take/wait interrupted by shutdown (SIGINT/SIGTERM) is fine
+            raise
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,341 @@
+"""`estimator`: the online estimator (:mod:`terra_ros.core.estimator`) as a ROS 2 node.
+
+Subscribes to the contract measurement topics and ``/testbed/config`` (transient local),
+pairs the four messages of a sample by identical header stamp (bounded buffer; unpaired
+messages are dropped and reported), feeds :meth:`OnlineEstimator.update` and publishes at
+``publish_rate_Hz`` (node clock, so ``use_sim_time`` works):
+
+* ``/terra/estimate/<name>`` geometry_msgs/Vector3Stamped, x = value, y = 1-sigma std
+  (names and units: ``ESTIMATE_UNITS``; the unit is in the name),
+* ``/terra/predicted/wrench`` + ``/terra/predicted/sinkage`` and ``/terra/residual/wrench``
+  + ``/terra/residual/sinkage`` (measured - predicted) at the estimate's stamp,
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, steady clock): OK / WARN / ERROR with
+  the reason (no data, a silent topic, rejected samples, unpaired messages, resets,
+  filter health) and the counters and estimates as key/values.
+
+``~/reset`` (std_srvs/Trigger) restarts the filter from the declared prior; a backwards
+time jump (a bag restarting) resets it too (the core decides, ``reset_jump_s``).
+The stamps of estimates are the estimator's time (the centre of its last averaging block).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, TwistStamped, Vector3Stamped, WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ..core.config import ConfigError, config_from_contract_yaml
+from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
+from . import msgs, node_main, resolve_config, usage
+
+PARAMS = {
+    "estimator_params": ("estimator.yaml", "EstimatorParams YAML: a path or a name in "
+                         "share/terra_ros/config ('' = built-in defaults)"),
+    "publish_rate_Hz": (20.0, "rate of /terra/estimate/*, predicted and residual [Hz]"),
+    "diagnostics_period_s": (0.5, "period of /diagnostics (steady clock) [s]"),
+    "topic_timeout_s": (2.0, "a measurement topic silent this long is reported [s]"),
+    "event_hold_s": (5.0, "how long a reset / unpaired messages stay reported [s]"),
+    "max_pending": (500, "incomplete sample stamps kept while pairing"),
+    "drain_budget": (2000, "queued measurement messages taken per executor callback"),
+    "qos_depth": (2000, "history depth of the measurement subscriptions"),
+    "diagnostics_name": ("terra_ros/estimator", "DiagnosticStatus.name"),
+}
+MSG_TYPES = (WrenchStamped, PointStamped, JointState, TwistStamped)
+_RANK = {"OK": 0, "WARN": 1, "ERROR": 2}
+_NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
+
+class EstimatorNode(Node):
+    def __init__(self):
+        super().__init__("estimator")
+        for name, (default, descr) in PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=descr, dynamic_typing=isinstance(default, float)))
+        p = {name: self.get_parameter(name).value for name in PARAMS}
+        path = str(p["estimator_params"] or "")
+        self.params = EstimatorParams.from_yaml(resolve_config(path)) if path else EstimatorParams()
+        self.params_path = path
+        self.topic_timeout = float(p["topic_timeout_s"])
+        self.event_hold = float(p["event_hold_s"])
+        self.diag_name = str(p["diagnostics_name"])
+        rate = float(p["publish_rate_Hz"])
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"publish_rate_Hz must be > 0 (got {rate!r})")
+
+        self.est: OnlineEstimator | None = None
+        self.config_error: str | None = None
+        self.pairer = msgs.StampPairer(max_pending=int(p["max_pending"]))
+        self.origin_ns: int | None = None          # stamp of t_s = 0 for the core
+        self.phase_origin_ns: int | None = None    # first sample since the last (re)start
+        self._seen_resets = 0
+        self.n_received = [0, 0, 0, 0]
+        self.last_rx = [None, None, None, None]   # monotonic time of the last message per topic
+        self.n_accepted = 0
+        self.n_rejected = 0
+        self.n_before_config = 0
+        self.rejected_reasons: dict[str, int] = {}
+        self.last_reject: tuple[float, str] | None = None
+        self.n_resets = 0
+        self.last_reset: tuple[float, str] | None = None
+        self.last_drop: tuple[float, int] | None = None
+        self._dropped_seen = 0
+        self.last_pub_t: float | None = None
+        self.n_published = 0
+
+        depth = int(p["qos_depth"])
+        self.drain_budget = int(p["drain_budget"])
+        self.subs = [self.create_subscription(typ, topic, self._make_cb(slot), depth)
+                     for slot, (typ, topic) in enumerate(zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS))]
+        self.create_subscription(String, msgs.CONFIG_TOPIC, self._on_config, msgs.LATCHED)
+
+        def publisher(typ, topic):
+            # outputs need no QoS-event handlers: fewer entities in every executor wait
+            return self.create_publisher(typ, topic, 10, event_callbacks=_NO_EVENTS)
+        self.pub_est = {name: publisher(Vector3Stamped, msgs.estimate_topic(name))
+                        for name in ESTIMATE_UNITS}
+        self.pub_pred_w = publisher(WrenchStamped, msgs.PREDICTED_WRENCH_TOPIC)
+        self.pub_pred_z = publisher(PointStamped, msgs.PREDICTED_SINKAGE_TOPIC)
+        self.pub_res_w = publisher(WrenchStamped, msgs.RESIDUAL_WRENCH_TOPIC)
+        self.pub_res_z = publisher(PointStamped, msgs.RESIDUAL_SINKAGE_TOPIC)
+        self.pub_diag = publisher(DiagnosticArray, "/diagnostics")
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.t_start = time.monotonic()
+        self.create_timer(1.0 / rate, self._publish_estimate)
+        self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"estimator up: params {path or '(defaults)'}, publishing at {rate:g} Hz")
+
+    # -- input ----------------------------------------------------------------------------------
+    def _on_config(self, msg: String) -> None:
+        try:
+            cfg = config_from_contract_yaml(msg.data)
+        except ConfigError as exc:
+            self.config_error = f"bad {msgs.CONFIG_TOPIC}: {exc}"
+            self.get_logger().error(self.config_error)
+            return
+        self.config_error = None
+        if self.est is None:
+            self.est = OnlineEstimator(cfg, self.params)
+            self.get_logger().info(f"declared config received: W = {cfg.rig.normal_load_N:g} N, "
+                                   f"slip = {cfg.run.slip:g}, grousers = {cfg.wheel.grouser_count}")
+        else:
+            wheel_changed = cfg.wheel != self.est.declared.wheel
+            self.est.set_declared(cfg)
+            self.get_logger().info(f"declared config changed: W = {cfg.rig.normal_load_N:g} N, "
+                                   f"slip = {cfg.run.slip:g}")
+            if wheel_changed:
+                self._note_reset(f"declared wheel changed ({msgs.CONFIG_TOPIC})")
+
+    def _make_cb(self, slot: int):
+        def cb(msg):
+            self._on_message(slot, msg)
+            self._drain()
+        return cb
+
+    def _on_message(self, slot: int, msg) -> None:
+        self.n_received[slot] += 1
+        self.last_rx[slot] = time.monotonic()
+        st = msg.header.stamp
+        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+        parts = self.pairer.add(slot, stamp_ns, msg)
+        if parts is not None:
+            self._on_sample(stamp_ns, parts)
+
+    def _drain(self) -> None:
+        """Take what else is queued on the four measurement topics, one per topic in turn.
+
+        The executor hands a subscription one message per wait (with a task around it);
+        at 4 x 1 kHz that, not the filter, is what limits a Python node.  Taking the
+        queued messages here (what the executor itself does, Subscription.handle.take_message)
+        keeps the topics interleaved and the backlog at zero.  ``drain_budget`` bounds one
+        call so timers and services still run.
+        """
+        budget = self.drain_budget
+        while budget > 0:
+            got = 0
+            for slot, sub in enumerate(self.subs):
+                try:
+                    with sub.handle:
+                        info = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:       # destroyed / shutting down: the executor will see it
+                    return
+                if info is not None:
+                    self._on_message(slot, info[0])
+                    got += 1
+            if not got:
+                return
+            budget -= got
+
+    def _on_sample(self, stamp_ns: int, parts) -> None:
+        est = self.est
+        if est is None:
+            self.n_before_config += 1
+            return
+        try:
+            vals = msgs.sample_values(*parts)
+        except msgs.MessageError as exc:
+            self._rejected(str(exc), "malformed message")
+            return
+        if self.origin_ns is None:
+            self.origin_ns = stamp_ns
+        try:
+            r = est.update(Sample((stamp_ns - self.origin_ns) * 1e-9, **vals))
+        except Exception as exc:        # a bug must not take the node down: report it
+            self._rejected(f"estimator failed on this sample: {type(exc).__name__}: {exc}",
+                           "estimator failure")
+            self.get_logger().error(f"estimator failed on a sample: {exc!r}")
+            return
+        if r.reset or est.resets != self._seen_resets:
+            self._sync_resets(f"time jumped backwards (to stamp {stamp_ns * 1e-9:.3f} s)"
+                              if r.reset else None)
+        if r.accepted:
+            self.n_accepted += 1
+            if self.phase_origin_ns is None:
+                self.phase_origin_ns = stamp_ns
+        else:
+            self._rejected(r.reason or "rejected", r.reason or "rejected")
+
+    def _rejected(self, reason: str, key: str) -> None:
+        self.n_rejected += 1
+        key = key.split(" (")[0]
+        self.rejected_reasons[key] = self.rejected_reasons.get(key, 0) + 1
+        self.last_reject = (time.monotonic(), reason)
+
+    def _sync_resets(self, reason: str | None = None) -> None:
+        """Follow the core's reset counter (a backwards jump, a numerical failure)."""
+        est = self.est
+        if est is not None and est.resets != self._seen_resets:
+            self._seen_resets = est.resets
+            self._note_reset(reason or est.filter_error or "estimator reset itself")
+
+    def _note_reset(self, reason: str) -> None:
+        self.n_resets += 1
+        self.last_reset = (time.monotonic(), reason)
+        self.phase_origin_ns = None
+        self.last_pub_t = None
+        self.get_logger().warning(f"estimator reset: {reason}")
+
+    def _on_reset(self, request, response):
+        if self.est is not None:
+            self.est.reset()
+            self._seen_resets = self.est.resets
+        self.pairer.clear()
+        self._dropped_seen = self.pairer.dropped
+        self._note_reset("reset by service ~/reset")
+        response.success = True
+        response.message = ("estimator reset to the declared prior" if self.est is not None
+                            else "no /testbed/config yet: nothing to reset")
+        return response
+
+    # -- output ---------------------------------------------------------------------------------
+    def stamp_of(self, t_s: float):
+        return msgs.ns_to_stamp((self.origin_ns or 0) + int(round(t_s * 1e9)))
+
+    def _publish_estimate(self) -> None:
+        if self.est is None:
+            return
+        e = self.est.estimate()
+        if e is None or e.t_s == self.last_pub_t:
+            return
+        self.last_pub_t = e.t_s
+        stamp = self.stamp_of(e.t_s)
+        for name, (value, std) in e.values.items():
+            pub = self.pub_est.get(name)
+            if pub is not None:
+                pub.publish(msgs.value_msg(stamp, value, std))
+        self.pub_pred_w.publish(msgs.channels_wrench(stamp, e.predicted))
+        self.pub_pred_z.publish(msgs.channels_sinkage(stamp, e.predicted))
+        self.pub_res_w.publish(msgs.channels_wrench(stamp, e.residual))
+        self.pub_res_z.publish(msgs.channels_sinkage(stamp, e.residual))
+        self.n_published += 1
+
+    def status(self, now: float | None = None) -> tuple[str, str, dict]:
+        """(level, message, key/values) of the node and the filter."""
+        now = time.monotonic() if now is None else now
+        problems: list[tuple[str, str]] = []
+        if self.config_error:
+            problems.append(("ERROR", self.config_error))
+        elif self.est is None:
+            problems.append(("ERROR" if self.n_before_config else "WARN",
+                             f"waiting for {msgs.CONFIG_TOPIC}"
+                             + (f" ({self.n_before_config} samples dropped)" if self.n_before_config else "")))
+        silent = []
+        for topic, t in zip(msgs.MEASUREMENT_TOPICS, self.last_rx):
+            age = (now - (self.t_start if t is None else t))
+            if age > self.topic_timeout:
+                silent.append((topic, age, t is None))
+        if len(silent) == len(msgs.MEASUREMENT_TOPICS):
+            ever = any(not never for _, _, never in silent)
+            age = min(a for _, a, _ in silent)
+            problems.append(("WARN", f"no data for {age:.1f} s" if ever else "no data yet"))
+        elif silent:
+            for topic, age, never in silent:
+                problems.append(("ERROR", f"no data on {topic} for {age:.1f} s"
+                                 + (" (never received)" if never else "")
+                                 + ": samples cannot be paired"))
+        dropped = self.pairer.dropped
+        if dropped != self._dropped_seen:
+            self.last_drop = (now, dropped - self._dropped_seen)
+            self._dropped_seen = dropped
+        if self.last_drop and now - self.last_drop[0] < self.event_hold:
+            miss = ", ".join(f"{t}: {n}" for t, n in self.pairer.missing.items() if n)
+            problems.append(("WARN", f"unpaired messages dropped ({dropped} stamps; missing {miss})"))
+        if self.last_reject and now - self.last_reject[0] < self.event_hold:
+            counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected_reasons.items()))
+            problems.append(("WARN", f"rejected samples ({counts}); last: {self.last_reject[1]}"))
+        if self.last_reset and now - self.last_reset[0] < self.event_hold:
+            problems.append(("WARN", f"reset: {self.last_reset[1]}"))
+        if self.est is not None:
+            level, reason = self.est.health(now)
+            # the node reports silence and rejections itself (per topic, with the reason)
+            if not (reason.startswith("no data") or reason.startswith("rejected samples")):
+                problems.append((level, reason))
+        if not problems:
+            problems.append(("OK", "tracking"))
+        level = max((lv for lv, _ in problems), key=lambda lv: _RANK[lv])
+        order = sorted(problems, key=lambda pr: -_RANK[pr[0]])
+        message = "; ".join(r for lv, r in order if lv != "OK" or level == "OK")
+        values = {"samples_accepted": self.n_accepted, "samples_rejected": self.n_rejected,
+                  "unpaired_dropped": dropped, "resets": self.n_resets,
+                  "estimates_published": self.n_published}
+        for topic, n in zip(msgs.MEASUREMENT_TOPICS, self.n_received):
+            values["received " + topic] = n
+        if self.phase_origin_ns is not None:
+            values["phase_origin_stamp_ns"] = self.phase_origin_ns
+        e = self.est.estimate() if self.est is not None else None
+        if e is not None:
+            for name, (v, s) in e.values.items():
+                values[f"{name} [{ESTIMATE_UNITS.get(name, '?')}]"] = f"{v:.6g} +- {s:.3g}"
+            if e.held:
+                values["held at prior"] = ", ".join(e.held)
+        return level, message, values
+
+    def _publish_diagnostics(self) -> None:
+        try:
+            level, message, values = self.status()
+        except Exception as exc:        # diagnostics must never take the node down
+            level, message, values = "ERROR", f"diagnostics failed: {exc}", {}
+        self.pub_diag.publish(msgs.diagnostic_array(self.get_clock().now().to_msg(), self.diag_name,
+                                                    level, message, values))
+
+
+HELP = usage("estimator", "Online estimation of the soil and the dynamic pressure term "
+             "from the CONTRACT.md topics.",
+             "config/estimator_node.yaml", PARAMS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return node_main(EstimatorNode, "estimator", HELP, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

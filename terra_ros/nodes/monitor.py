@@ -1,0 +1,241 @@
+"""Watching the estimator from outside: used by ``terra-ros demo``, the DDS tests and the
+benchmark.
+
+* :func:`node_command` / :func:`start_node` -- a node as a separate process
+  (``python -m terra_ros.nodes.<node> --ros-args -p name:=value ...``).
+* :class:`Monitor` -- an rclpy node of its own context, spun in a background thread, that
+  keeps the published estimates, ``/sim/truth`` and ``/diagnostics``, and can set
+  parameters on a running node, call ``~/reset`` and publish crafted contract messages.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+
+import rclpy
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, TwistStamped, Vector3Stamped, WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ..core.estimator import ESTIMATE_UNITS
+from . import msgs
+
+
+
+# -- processes ---------------------------------------------------------------------------------
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def node_command(node: str, params: dict | None = None, params_file: str | None = None) -> list[str]:
+    """argv that runs ``terra_ros.nodes.<node>`` with ROS parameters."""
+    cmd = [sys.executable, "-m", f"terra_ros.nodes.{node}", "--ros-args"]
+    if params_file:
+        cmd += ["--params-file", str(params_file)]
+    for k, v in (params or {}).items():
+        cmd += ["-p", f"{k}:={_fmt(v)}"]
+    return cmd
+
+
+def start_node(node: str, params: dict | None = None, env: dict | None = None,
+               params_file: str | None = None, log=None) -> subprocess.Popen:
+    """Start a node as its own process (own process group, so stop_process reaches it)."""
+    out = log if log is not None else subprocess.DEVNULL
+    return subprocess.Popen(node_command(node, params, params_file), env=env, stdout=out,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def stop_process(proc: subprocess.Popen | None, timeout: float = 5.0) -> int | None:
+    """SIGINT (a clean rclpy shutdown), then SIGKILL if it does not exit in time."""
+    if proc is None or proc.poll() is not None:
+        return None if proc is None else proc.returncode
+    try:
+        proc.send_signal(signal.SIGINT)
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait(timeout)
+    except ProcessLookupError:
+        return proc.poll()
+
+
+def local_env(domain_id: int | None = None) -> dict:
+    """Environment for child nodes: loopback discovery, the given (or current) domain."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+# -- the monitor node ----------------------------------------------------------------------------
+class Monitor:
+    """Collects what the estimator and the simulator publish (thread-safe enough: appends)."""
+
+    def __init__(self, domain_id: int | None = None, names=tuple(ESTIMATE_UNITS), history: int = 20000,
+                 use_sim_time: bool = False, name: str = "terra_monitor"):
+        if domain_id is None:
+            domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(domain_id))
+        overrides = [Parameter("use_sim_time", value=True)] if use_sim_time else []
+        self.node = Node(name, context=self.context, parameter_overrides=overrides)
+        self.names = tuple(names)
+        self.estimates: dict[str, deque] = {n: deque(maxlen=history) for n in self.names}
+        self.truth: dict | None = None
+        self.truths: deque = deque(maxlen=1000)
+        self.config: str | None = None
+        self.diagnostics: deque = deque(maxlen=2000)
+        self.residuals: deque = deque(maxlen=history)
+        for n in self.names:
+            self.node.create_subscription(Vector3Stamped, msgs.estimate_topic(n), self._est_cb(n), 100)
+        self.node.create_subscription(String, msgs.TRUTH_TOPIC, self._on_truth, msgs.LATCHED)
+        self.node.create_subscription(String, msgs.CONFIG_TOPIC, self._on_config, msgs.LATCHED)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.node.create_subscription(WrenchStamped, msgs.RESIDUAL_WRENCH_TOPIC, self._on_residual, 100)
+        self._pubs = None
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:       # shutdown while spinning
+            pass
+
+    # -- callbacks
+    def _est_cb(self, name):
+        dq = self.estimates[name]
+
+        def cb(m: Vector3Stamped):
+            dq.append((msgs.stamp_to_ns(m.header.stamp) * 1e-9, m.vector.x, m.vector.y, time.monotonic()))
+        return cb
+
+    def _on_truth(self, m: String):
+        try:
+            doc = yaml.safe_load(m.data)
+        except yaml.YAMLError:
+            return
+        doc["_wall"] = time.monotonic()
+        self.truth = doc
+        self.truths.append(doc)
+
+    def _on_config(self, m: String):
+        self.config = m.data
+
+    def _on_diag(self, m: DiagnosticArray):
+        for st in m.status:
+            if st.name.startswith("terra_ros/estimator"):
+                self.diagnostics.append({"level": msgs.level_name(st.level), "message": st.message,
+                                         "values": {kv.key: kv.value for kv in st.values},
+                                         "wall": time.monotonic()})
+
+    def _on_residual(self, m: WrenchStamped):
+        self.residuals.append((msgs.stamp_to_ns(m.header.stamp) * 1e-9, m.wrench.force.x,
+                               m.wrench.force.z, m.wrench.torque.y))
+
+    # -- queries
+    def latest(self, name: str):
+        """(stamp_s, value, std, wall) of the newest estimate of ``name`` or None."""
+        dq = self.estimates[name]
+        return dq[-1] if dq else None
+
+    def latest_values(self) -> dict:
+        return {n: self.latest(n) for n in self.names if self.latest(n) is not None}
+
+    def since(self, name: str, wall: float) -> list:
+        return [e for e in list(self.estimates[name]) if e[3] >= wall]
+
+    def diagnostics_since(self, wall: float) -> list:
+        return [d for d in list(self.diagnostics) if d["wall"] >= wall]
+
+    def wait_for(self, predicate, timeout: float, poll: float = 0.05):
+        """Poll ``predicate()`` until it returns something truthy (returned) or timeout (None)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            r = predicate()
+            if r:
+                return r
+            time.sleep(poll)
+        return None
+
+    # -- actions on running nodes
+    def _call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available")
+        fut = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            time.sleep(0.01)
+        if not fut.done():
+            raise TimeoutError(f"service {client.srv_name} did not answer in {timeout} s")
+        return fut.result()
+
+    def set_parameters(self, node: str, values: dict, timeout: float = 10.0):
+        """Set parameters on a running node; returns the list of SetParametersResult."""
+        from rcl_interfaces.srv import SetParameters
+
+        client = self.node.create_client(SetParameters, f"/{node.lstrip('/')}/set_parameters")
+        try:
+            req = SetParameters.Request()
+            req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+            return list(self._call(client, req, timeout).results)
+        finally:
+            self.node.destroy_client(client)
+
+    def reset_estimator(self, node: str = "estimator", timeout: float = 10.0):
+        client = self.node.create_client(Trigger, f"/{node.lstrip('/')}/reset")
+        try:
+            return self._call(client, Trigger.Request(), timeout)
+        finally:
+            self.node.destroy_client(client)
+
+    def publish_sample(self, stamp_ns: int, **values) -> None:
+        """Publish one crafted sample on the four measurement topics (same stamp)."""
+        if self._pubs is None:
+            self._pubs = [self.node.create_publisher(t, topic, 100) for t, topic in zip(
+                (WrenchStamped, PointStamped, JointState, TwistStamped), msgs.MEASUREMENT_TOPICS)]
+        vals = dict(sinkage_m=0.005, drawbar_pull_N=0.0, normal_force_N=15.0, torque_Nm=0.5,
+                    wheel_angle_rad=0.0, wheel_speed_rad_s=0.91, carriage_speed_m_s=0.0455)
+        vals.update(values)
+        for pub, m in zip(self._pubs, msgs.measurement_msgs(stamp_ns, **vals)):
+            pub.publish(m)
+
+    def count_subscribers(self, topic: str) -> int:
+        return self.node.count_subscribers(topic)
+
+    def close(self) -> None:
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+        except Exception:
+            pass
+        try:
+            self.node.destroy_node()
+        except Exception:
+            pass
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,269 @@
+"""`wheel_sim`: the virtual single-wheel testbed as a ROS 2 node (CONTRACT.md topics).
+
+Runs :class:`terra_ros.core.testbed.VirtualTestbed` live and publishes, per sample and with
+identical header stamps, ``/wheel/wrench``, ``/wheel/sinkage``, ``/wheel/joint_states`` and
+``/testbed/carriage``; ``/testbed/config`` (transient local) once and again whenever slip or
+load change; ground truth for tests on ``/sim/truth`` (transient local, YAML).
+
+Pacing: a steady-clock timer every ``batch_period_s`` publishes all samples that are due
+(``rate_factor`` x real time), each with its own stamp (sample k at k / sample_rate).
+With ``publish_clock`` the node is the clock source: stamps start at 0 and ``/clock``
+follows the last published sample, so consumers run with ``use_sim_time:=true`` at any
+``rate_factor``.  Without it stamps are ``now() at start + k / sample_rate``.
+
+Parameters (``--ros-args --params-file config/wheel_sim.yaml``): see :data:`PARAMS`.
+``slip`` and ``load_N`` may change while running; impossible values (slip outside [0, 1),
+load <= 0, NaN, a load the soil cannot carry) are rejected with the reason and the node
+keeps running.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import replace
+
+import yaml
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from ..core.config import ConfigError, config_to_dict, contract_config_dict, load_config
+from ..core.testbed import SimulationError, VirtualTestbed, static_sinkage
+from . import msgs, node_main, resolve_config, usage
+
+# name: (default, description); None defaults come from the preset
+PARAMS = {
+    "config": ("smooth_wheel.yaml", "preset YAML: a path, or a name in share/terra_ros/config"),
+    "load_N": (None, "normal load W [N] (default: preset); may change while running"),
+    "slip": (None, "slip ratio i in [0, 1) (default: preset); may change while running"),
+    "eta": (None, "rear sinkage ratio eta (default: preset)"),
+    "sensor_noise": (None, "sensor model: white noise + 5 Hz Butterworth (default: preset)"),
+    "seed": (0, "seed of the sensor noise"),
+    "sample_rate_Hz": (None, "sample rate [Hz] (default: preset, 1 kHz)"),
+    "rate_factor": (1.0, "simulated seconds per wall-clock second"),
+    "publish_clock": (False, "publish /clock (stamps from 0): consumers use use_sim_time"),
+    "batch_period_s": (0.01, "wall-clock period of the publishing timer [s]"),
+    "truth_period_s": (1.0, "simulated time between /sim/truth messages [s]"),
+    "qos_depth": (2000, "history depth of the measurement publishers (resend window)"),
+    "prior_kphi_prime": (0.0, "declared soil_prior k'phi (0: the preset's value)"),
+    "prior_phi_deg": (0.0, "declared soil_prior phi [deg] (0: the preset's value)"),
+    "prior_K_m": (0.0, "declared soil_prior K [m] (0: the preset's value)"),
+}
+MUTABLE = ("slip", "load_N", "rate_factor")
+
+
+
+def as_float(value, name: str) -> float:
+    """A finite float from a parameter value, else ValueError with the reason."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number (got {value!r})")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite (got {value!r})")
+    return value
+
+
+class WheelSim(Node):
+    def __init__(self):
+        super().__init__("wheel_sim")
+        self.declare_parameter("config", PARAMS["config"][0],
+                               ParameterDescriptor(description=PARAMS["config"][1]))
+        path = resolve_config(self.get_parameter("config").value)
+        preset = load_config(path)
+        defaults = {"load_N": preset.rig.normal_load_N, "slip": preset.run.slip,
+                    "eta": preset.contact.eta, "sensor_noise": preset.sensor.enabled,
+                    "sample_rate_Hz": preset.run.sample_rate_Hz}
+        for name, (default, descr) in PARAMS.items():
+            if name != "config":
+                default = defaults.get(name, default)
+                # numbers accept ints too (``slip: 0`` in a params file); checked below
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    description=descr, dynamic_typing=isinstance(default, float)))
+        p = {name: self.get_parameter(name).value for name in PARAMS}
+        cfg = preset.with_overrides(load_N=as_float(p["load_N"], "load_N"),
+                                    slip=as_float(p["slip"], "slip"),
+                                    eta=as_float(p["eta"], "eta"))
+        cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=bool(p["sensor_noise"])),
+                      run=replace(cfg.run, sample_rate_Hz=as_float(p["sample_rate_Hz"], "sample_rate_Hz")))
+        self.preset_path = str(path)
+        self.seed = int(p["seed"])
+        self.tb = VirtualTestbed(cfg, seed=self.seed)
+        self.rate = cfg.run.sample_rate_Hz
+        self.rate_factor = self._check_rate_factor(p["rate_factor"])
+        self.publish_clock = bool(p["publish_clock"])
+        self.truth_period = as_float(p["truth_period_s"], "truth_period_s")
+        self.prior = {k: as_float(p["prior_" + k], "prior_" + k)
+                      for k in ("kphi_prime", "phi_deg", "K_m")}
+
+        depth = int(p["qos_depth"])
+        self.pub_wrench = self.create_publisher(WrenchStamped, msgs.WRENCH_TOPIC, depth)
+        self.pub_sinkage = self.create_publisher(PointStamped, msgs.SINKAGE_TOPIC, depth)
+        self.pub_joint = self.create_publisher(JointState, msgs.JOINT_TOPIC, depth)
+        self.pub_carriage = self.create_publisher(TwistStamped, msgs.CARRIAGE_TOPIC, depth)
+        self.pub_config = self.create_publisher(String, msgs.CONFIG_TOPIC, msgs.LATCHED)
+        self.pub_truth = self.create_publisher(String, msgs.TRUTH_TOPIC, msgs.LATCHED)
+        self.pub_clock = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
+
+        self.stamp0_ns = 0 if self.publish_clock else self.get_clock().now().nanoseconds
+        self.n_pub = 0                      # samples published so far
+        self.lagged = 0                     # samples skipped because the node fell behind
+        self._amp_sum = 0.0
+        self._amp_n = 0
+        self._amp_min = math.inf
+        self._amp_max = -math.inf
+        self._next_truth = 0
+        self._last = None                   # last published block (for the truth message)
+        self.failed: str | None = None
+        self._rebase()
+        self.publish_config()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = self.create_timer(as_float(p["batch_period_s"], "batch_period_s"), self._tick,
+                                       clock=steady)
+        self.get_logger().info(
+            f"{cfg.name} ({self.preset_path}): W = {cfg.rig.normal_load_N:g} N, slip = {cfg.run.slip:g}, "
+            f"eta = {cfg.contact.eta:g}, sensor = {cfg.sensor.enabled}, {self.rate:g} Hz x "
+            f"{self.rate_factor:g}, clock = {self.publish_clock}")
+
+    # -- parameters ---------------------------------------------------------------------------
+    @staticmethod
+    def _check_rate_factor(value) -> float:
+        v = as_float(value, "rate_factor")
+        if v <= 0:
+            raise ValueError(f"rate_factor must be > 0 (got {v!r})")
+        return v
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate first (nothing changes unless every parameter is acceptable), then apply."""
+        slip, load, rate_factor = self.tb.slip, self.tb.load, self.rate_factor
+        try:
+            for prm in params:
+                if prm.name == "slip":
+                    slip = as_float(prm.value, "slip")
+                elif prm.name == "load_N":
+                    load = as_float(prm.value, "load_N")
+                elif prm.name == "rate_factor":
+                    rate_factor = self._check_rate_factor(prm.value)
+                elif prm.name in PARAMS:
+                    raise ValueError(f"{prm.name} cannot change while running "
+                                     f"(only {', '.join(MUTABLE)}); restart the node")
+            if (slip, load) != (self.tb.slip, self.tb.load):
+                cand = self.tb.cfg.with_overrides(slip=slip, load_N=load)   # ConfigError
+                static_sinkage(cand)                                         # SimulationError
+        except (ValueError, ConfigError, SimulationError) as exc:
+            reason = str(exc)
+            self.get_logger().warning(f"parameter change rejected: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        changed = []
+        if slip != self.tb.slip:
+            self.tb.set_slip(slip)
+            changed.append(f"slip = {slip:g}")
+        if load != self.tb.load:
+            self.tb.set_load(load)
+            changed.append(f"load = {load:g} N")
+        if rate_factor != self.rate_factor:
+            self.rate_factor = rate_factor
+            self._rebase()
+            changed.append(f"rate_factor = {rate_factor:g}")
+        if changed:
+            self.get_logger().info("changed: " + ", ".join(changed))
+            self.publish_config()
+            self._publish_truth()
+        return SetParametersResult(successful=True)
+
+    # -- publishing ---------------------------------------------------------------------------
+    def declared_config(self):
+        """What the experimenter knows: the running config with the declared soil prior."""
+        cfg = self.tb.cfg
+        soil = replace(cfg.soil, **{k: v for k, v in self.prior.items() if v > 0})
+        return replace(cfg, soil=soil)
+
+    def publish_config(self) -> None:
+        doc = contract_config_dict(self.declared_config())
+        self.pub_config.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
+
+    def truth(self) -> dict:
+        """Ground truth of the running simulation (for tests; never a measurement)."""
+        tb = self.tb
+        out = {"t_s": tb.t, "stamp_ns": self.stamp_ns(max(tb.n - 1, 0)),
+               "slip": tb.slip, "load_N": tb.load, "omega_rad_s": float(tb.omega),
+               "static_sinkage_m": float(tb.z_eq), "sample_rate_Hz": self.rate,
+               "seed": self.seed, "preset": self.preset_path, "lagged_samples": self.lagged,
+               "config": config_to_dict(tb.cfg)}
+        if self._amp_n:
+            out["amplitude_Pa"] = self._amp_sum / self._amp_n
+            out["amplitude_min_Pa"] = self._amp_min
+            out["amplitude_max_Pa"] = self._amp_max
+        if self._last is not None:
+            blk = self._last
+            out["phase_arg_rad"] = float(math.remainder(blk.phase_arg_rad[-1], 2 * math.pi))
+            out["phase_stamp_ns"] = self.stamp_ns(tb.n - 1)
+        if self.failed:
+            out["failed"] = self.failed
+        return out
+
+    def _publish_truth(self) -> None:
+        self.pub_truth.publish(String(data=yaml.safe_dump(self.truth(), sort_keys=False)))
+        self._amp_sum, self._amp_n = 0.0, 0
+        self._amp_min, self._amp_max = math.inf, -math.inf
+
+    def stamp_ns(self, k: int) -> int:
+        return self.stamp0_ns + (k * 1_000_000_000 * 1000) // int(round(self.rate * 1000))
+
+    def _rebase(self) -> None:
+        self._wall0 = time.monotonic()
+        self._n0 = self.n_pub
+
+    def _tick(self) -> None:
+        if self.failed:
+            return
+        due = int((time.monotonic() - self._wall0) * self.rate * self.rate_factor) - (self.n_pub - self._n0)
+        cap = max(1, int(5 * self.rate * self.rate_factor * self.timer.timer_period_ns * 1e-9))
+        if due > cap:                  # fell behind (e.g. a slow machine): do not burst
+            self.lagged += due - cap
+            self._wall0 += (due - cap) / (self.rate * self.rate_factor)
+            due = cap
+        if due <= 0:
+            return
+        try:
+            blk = self.tb.advance(due)
+        except SimulationError as exc:
+            self.failed = str(exc)
+            self.get_logger().error(f"simulation stopped: {exc}")
+            self._publish_truth()
+            return
+        stamps = [self.stamp_ns(self.n_pub + k) for k in range(due)]
+        for w, s, j, c in msgs.block_msgs(blk, stamps):
+            self.pub_wrench.publish(w)
+            self.pub_sinkage.publish(s)
+            self.pub_joint.publish(j)
+            self.pub_carriage.publish(c)
+        self.n_pub += due
+        self._last = blk
+        self._amp_sum += float(blk.amplitude_Pa.sum())
+        self._amp_n += len(blk)
+        self._amp_min = min(self._amp_min, float(blk.amplitude_Pa.min()))
+        self._amp_max = max(self._amp_max, float(blk.amplitude_Pa.max()))
+        if self.pub_clock is not None:
+            self.pub_clock.publish(ClockMsg(clock=msgs.ns_to_stamp(stamps[-1])))
+        if self.tb.t >= self._next_truth:
+            self._publish_truth()
+            self._next_truth = self.tb.t + self.truth_period
+
+
+HELP = usage("wheel_sim", "The virtual single-wheel testbed as a ROS 2 node (CONTRACT.md topics).",
+             "config/wheel_sim.yaml", PARAMS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return node_main(WheelSim, "wheel_sim", HELP, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
