@@ -128,16 +128,16 @@ def accuracy() -> None:
     for k in range(3):
         soil = {"kphi_prime": float(rng.uniform(45.0, 120.0)), "phi_deg": float(rng.uniform(24.0, 34.0)),
                 "K_m": float(np.exp(rng.uniform(np.log(0.015), np.log(0.045))))}
-        base = load_config(CASES[0][1]).with_overrides(slip=0.2)
+        base = load_config(CASES[0][1]).with_overrides(slip=0.1)
         base = replace(base, sensor=replace(base.sensor, enabled=True))
         cfg = replace(base, soil=replace(base.soil, **soil))
-        blk = simulate_slip_sweep(cfg, (0.2, 0.5, 0.8), 5.0, seed=7)
+        blk = simulate_slip_sweep(cfg, (0.1, 0.4, 0.7, 0.9), 5.0, seed=7)
         _, hist = estimate_arrays(declared(base), blk)       # prior = preset soil
         s = ", ".join(f"{a}={b:.4g}" for a, b in soil.items())
-        _report(f"random soil {k} ({s}), smooth 15 N, slip 0.2/0.5/0.8 x 5 s", cfg, blk, hist,
-                15.0, 12.0, phase=False)
+        _report(f"random soil {k} ({s}), smooth 15 N, slip 0.1/0.4/0.7/0.9 x 5 s", cfg, blk, hist,
+                20.0, 17.0, phase=False)
     cfg = load_config(CASES[0][1])
-    for slips in ([0.5], [0.2, 0.5, 0.8]):
+    for slips in ([0.5], [0.2, 0.5, 0.8], [0.1, 0.4, 0.7, 0.9]):
         o = observability(cfg, slips)
         print(f"observability at slips {slips}: condition number {o['condition_number']:.3g}, "
               f"corr(phi, K) {o['corr_phi_K']:.5f}, std per filter update: phi {o['std_phi_deg']:.3g} deg, "

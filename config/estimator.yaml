@@ -27,7 +27,11 @@ estimator:
   drawbar_pull_floor_N: 0.05
   normal_force_floor_N: 0.05
   torque_floor_Nm: 0.005
-  model_error_rel: 0.02
+  model_error_rel: 0.005
+  # slowly varying offsets of (DP, Fz, T) as states: prior std bias_rel * (W, W, W r),
+  # random walk q_bias_rel of that per sqrt(s); 0 disables the three states
+  bias_rel: 0.02
+  q_bias_rel: 0.05
   # structural model error, added to the published stds (relative unless named _deg)
   kphi_std_floor_rel: 0.005
   phi_std_floor_deg: 0.2
@@ -46,8 +50,11 @@ estimator:
   rejected_warn_window_s: 5.0   # WARN for this much data after a rejection
   nis_warn: 25.0   # running NIS per channel above this -> WARN
   noise_inflation_warn: 10.0   # adaptive R scale above this -> WARN
+  mismatch_sigma: 3.5   # a state this many prior stds away -> WARN
   # sigma points (Van der Merwe)
-  alpha: 0.5
+  alpha: 1.0
   beta: 2.0
   kappa: 0.0
   quadrature_nodes: 12
+  ripple_gains_at_mean: true   # the ripple does not inform the soil (see _hx_batch)
+  grouser_shape_harmonics: 4   # Fourier terms of the grouser amplitude modulation

@@ -90,10 +90,10 @@ def test_random_soil_slip_sweep_bag(tmp_path, capsys):
     rng = np.random.default_rng(4242)
     soil = {"kphi_prime": float(rng.uniform(45.0, 120.0)), "phi_deg": float(rng.uniform(24.0, 34.0)),
             "K_m": float(np.exp(rng.uniform(np.log(0.015), np.log(0.045))))}
-    base = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.2)
+    base = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.1)
     base = replace(base, sensor=replace(base.sensor, enabled=True))
     cfg = replace(base, soil=replace(base.soil, **soil))
-    blk = simulate_slip_sweep(cfg, (0.2, 0.5, 0.8), 5.0, seed=12)
+    blk = simulate_slip_sweep(cfg, (0.1, 0.4, 0.7, 0.9), 5.0, seed=12)
     out = tmp_path / "sweep"
     write_bag(out, blk, contract_config_dict(base), truth={"soil": asdict(cfg.soil)})
     assert main(["estimate", str(out), "--json"]) == 0

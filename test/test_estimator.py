@@ -18,6 +18,7 @@ from terra_ros.core.estimator import (EstimatorParams, OnlineEstimator, Sample, 
 from terra_ros.core.testbed import SampleBlock, VirtualTestbed, simulate
 
 SOIL = ("kphi_prime", "phi_deg", "K_m")
+SWEEP = (0.1, 0.4, 0.7, 0.9)       # identification run: slip steps of 5 s
 
 
 def sim_cfg(preset, load=None, slip=None, eta=None, soil=None, sensor=True):
@@ -173,21 +174,22 @@ def test_fixed_slip_keeps_phi_at_prior_with_honest_std():
 @pytest.mark.parametrize("preset,load,eta", [("config/smooth_wheel.yaml", 15.0, 0.85),
                                              ("config/grouser_16x10.yaml", 48.0, 1.15)])
 def test_random_soils_recovered_with_a_slip_sweep(preset, load, eta):
-    """Soils unlike the presets' (declared prior left at the preset values), slip 0.2/0.5/0.8."""
+    """Soils unlike the presets' (declared prior left at the preset values), slip sweep
+    0.1/0.4/0.7/0.9 x 5 s (phi and K separate only when the slip varies)."""
     rng = np.random.default_rng(20261212)
     for _ in range(2):
         soil = {"kphi_prime": float(rng.uniform(45.0, 120.0)),
                 "phi_deg": float(rng.uniform(24.0, 34.0)),
                 "K_m": float(np.exp(rng.uniform(np.log(0.015), np.log(0.045))))}
-        base = sim_cfg(preset, load=load, slip=0.2, eta=eta)
+        base = sim_cfg(preset, load=load, slip=SWEEP[0], eta=eta)
         decl = declared(base)                       # soil_prior = preset values
         cfg = replace(base, soil=replace(base.soil, **soil))
-        blk = simulate_slip_sweep(cfg, [0.2, 0.5, 0.8], 5.0, seed=7)
+        blk = simulate_slip_sweep(cfg, SWEEP, 5.0, seed=7)
         final, hist = estimate_arrays(decl, blk)
         tr = truth_at(cfg, blk, final.t_s, phase=False)
         check_accuracy(final, tr, omega_tol=0.03)
-        assert "phi_deg" not in final.held
-        cov = coverage(cfg, blk, hist, t0=12.0, phase=False)   # last segment, settled
+        assert final.values["phi_deg"][1] < 0.8 * EstimatorParams().phi_prior_std_deg
+        cov = coverage(cfg, blk, hist, t0=17.0, phase=False)   # last segment, settled
         assert min(cov.values()) >= 0.9, (soil, cov)
 
 

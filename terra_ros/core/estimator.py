@@ -85,6 +85,7 @@ MEAS_CHANNELS = ("drawbar_pull_N", "normal_force_N", "torque_Nm")
 
 # state indices
 I_KPHI, I_PHI, I_K, I_P1, I_P2, I_WN = range(6)
+I_BIAS = slice(6, 9)      # optional slowly varying model-error offsets of (DP, Fz, T)
 DIM_X = 6
 
 
@@ -120,7 +121,11 @@ class EstimatorParams:
     drawbar_pull_floor_N: float = 0.05
     normal_force_floor_N: float = 0.05
     torque_floor_Nm: float = 0.005
-    model_error_rel: float = 0.02
+    model_error_rel: float = 0.005
+    # slowly varying offsets of (DP, Fz, T) as states: prior std bias_rel * (W, W, W r),
+    # random walk q_bias_rel of that per sqrt(s); 0 disables the three states
+    bias_rel: float = 0.02
+    q_bias_rel: float = 0.05
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.005
     phi_std_floor_deg: float = 0.2
@@ -139,11 +144,14 @@ class EstimatorParams:
     rejected_warn_window_s: float = 5.0    # WARN for this much data after a rejection
     nis_warn: float = 25.0                 # running NIS per channel above this -> WARN
     noise_inflation_warn: float = 10.0     # adaptive R scale above this -> WARN
+    mismatch_sigma: float = 3.5            # a state this many prior stds away -> WARN
     # sigma points (Van der Merwe)
-    alpha: float = 0.5
+    alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
     quadrature_nodes: int = 12
+    ripple_gains_at_mean: bool = True      # the ripple does not inform the soil (see _hx_batch)
+    grouser_shape_harmonics: int = 4       # Fourier terms of the grouser amplitude modulation
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> "EstimatorParams":
@@ -186,13 +194,13 @@ class EstimatorParams:
                     "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
                     "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s",
-                    "noise_inflation_warn")
+                    "noise_inflation_warn", "mismatch_sigma")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
         nonneg = ("amplitude_prior_Pa", "q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel",
                   "q_wavenumber_rel", "drawbar_pull_noise_N", "normal_force_noise_N",
-                  "torque_noise_Nm", "beta", "model_error_rel", "kphi_std_floor_rel", "phi_std_floor_deg",
+                  "torque_noise_Nm", "beta", "model_error_rel", "bias_rel", "q_bias_rel", "kphi_std_floor_rel", "phi_std_floor_deg",
                   "K_std_floor_rel", "amplitude_std_floor_rel", "omega_std_floor_rel")
         for key in nonneg:
             if not getattr(self, key) >= 0:
@@ -202,6 +210,9 @@ class EstimatorParams:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
         if not 0 < self.alpha <= 1:
             raise ConfigError(f"estimator.alpha must be in (0, 1] (got {self.alpha!r})")
+        if not 0 <= self.grouser_shape_harmonics <= 16:
+            raise ConfigError(f"estimator.grouser_shape_harmonics must be in [0, 16] "
+                              f"(got {self.grouser_shape_harmonics!r})")
         if not 2 <= self.quadrature_nodes <= 64:
             raise ConfigError(f"estimator.quadrature_nodes must be in [2, 64] "
                               f"(got {self.quadrature_nodes!r})")
@@ -421,6 +432,7 @@ class OnlineEstimator:
         self._last_reject_reason: str | None = None
         self.resets = 0
         self.filter_error: str | None = None
+        self.dim_x = DIM_X + (3 if self.params.bias_rel > 0 else 0)
         self._configure(declared_cfg)
         self.reset()
 
@@ -487,6 +499,24 @@ class OnlineEstimator:
         if rate_changed:
             self._flush_acc()
         self._reopen_oscillation(full_wavenumber=False)
+        self._reopen_bias()
+
+    def _reopen_bias(self) -> None:
+        """A new operating point (load): the model-error offsets are new unknowns.
+
+        The offsets stand for what the model gets wrong at one operating point; they are
+        not expected to carry over to another load, so they restart at their prior (and
+        uncorrelated), and the soil is not dragged by the old offsets.
+        """
+        if self.dim_x == DIM_X or self.ukf is None:
+            return
+        P = self.ukf.P.copy()
+        P[I_BIAS, :] = 0.0
+        P[:, I_BIAS] = 0.0
+        P[I_BIAS, I_BIAS] = np.diag(self._bias_scale() ** 2)
+        self.ukf.P = P
+        self.ukf.x[I_BIAS] = 0.0
+        self._estimate_cache = None
 
     @property
     def declared(self) -> TestbedConfig:
@@ -500,14 +530,16 @@ class OnlineEstimator:
         A0, k0 = self._prior_oscillation(slip0)
         self._A_scale = A0
         self._k_prior = k0
+        self._update_shape(None, slip0)
         soil = cfg.soil
         x0 = np.array([math.log(max(soil.kphi_prime, 1e-3)), soil.phi_deg, math.log(soil.K_m),
-                       0.0, 0.0, k0])
+                       0.0, 0.0, k0] + [0.0] * (self.dim_x - DIM_X))
         sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
         P0 = np.diag([p.kphi_prior_rel_std ** 2, p.phi_prior_std_deg ** 2, p.K_prior_rel_std ** 2,
-                      sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2])
-        points = MerweScaledSigmaPoints(DIM_X, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
-        ukf = _BatchUKF(DIM_X, 3, self._dt_nominal, hx=None, fx=None, points=points,
+                      sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2]
+                     + list(self._bias_scale() ** 2))
+        points = MerweScaledSigmaPoints(self.dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
+        ukf = _BatchUKF(self.dim_x, 3, self._dt_nominal, hx=None, fx=None, points=points,
                         fx_batch=self._fx_batch, hx_batch=self._hx_batch)
         ukf.x = x0
         ukf.P = P0
@@ -654,7 +686,8 @@ class OnlineEstimator:
             x_pr, P_pr = ukf.x.copy(), ukf.P.copy()
             meas = np.array([dp, fz, tq])
             R = self._R0 * self._r_scale
-            nis, gated = ukf.update_batch(meas, R, self.params.nis_gate, geo=geo, rate=rate)
+            nis, gated = ukf.update_batch(meas, R, self.params.nis_gate, geo=geo, rate=rate,
+                                          angle=ang)
             self._gated += gated
             if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
@@ -678,7 +711,7 @@ class OnlineEstimator:
         self._prev_block = (t, s)
         self._updates += 1
         self._last_block = {"t": t, "z": z, "slip": slip, "s": s, "rate": rate, "ww": ww,
-                            "meas": (dp, fz, tq), "geo": geo}
+                            "meas": (dp, fz, tq), "geo": geo, "angle": ang}
         self._estimate_cache = None
         return True
 
@@ -686,7 +719,15 @@ class OnlineEstimator:
         p = self.params
         qa = p.q_amplitude_rel * self._A_scale
         return np.diag([p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
-                        (p.q_wavenumber_rel * self._k_prior) ** 2]) * dt
+                        (p.q_wavenumber_rel * self._k_prior) ** 2]
+                       + list((self._bias_scale() * p.q_bias_rel) ** 2)) * dt
+
+    def _bias_scale(self) -> np.ndarray:
+        """Prior std of the model-error offset states (DP, Fz, T): bias_rel * (W, W, W r)."""
+        if self.dim_x == DIM_X:
+            return np.zeros(0)
+        W, r = self._cfg.rig.normal_load_N, self._cfg.wheel.radius_m
+        return self.params.bias_rel * W * np.array([1.0, 1.0, r])
 
     def _reopen_oscillation(self, full_wavenumber: bool, phase_only: bool = False) -> None:
         """Operating point changed (slip, load, gap): widen the ripple states' covariance."""
@@ -697,6 +738,13 @@ class OnlineEstimator:
         slip = self._slip_ref if self._slip_ref is not None else self._cfg.run.slip
         A0, k0 = self._prior_oscillation(slip)
         self._A_scale = A0
+        if not phase_only:
+            x = ukf.x
+            est_soil = replace(self._cfg.soil, kphi_prime=float(math.exp(x[I_KPHI])),
+                               phi_deg=float(np.clip(x[I_PHI], 1.0, 60.0)),
+                               K_m=float(math.exp(x[I_K])))
+            z = self._last_block["z"] if self._last_block is not None else None
+            self._update_shape(z, slip, est_soil)
         sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
         P = ukf.P.copy()
         idx = [I_P1, I_P2] + ([I_WN] if full_wavenumber else [])
@@ -730,16 +778,90 @@ class OnlineEstimator:
         out[:, I_P2] = p2 * c - p1 * s
         return out
 
-    def _hx_batch(self, sig, geo, rate):
+    def _hx_batch(self, sig, geo, rate, angle=0.0):
         kphi = np.exp(sig[:, I_KPHI])
         tanphi = np.tan(np.radians(np.clip(sig[:, I_PHI], 1.0, 60.0)))
         K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
         f0x, f0z, t0, gx, gz, gt = batch_force_parts(geo, self._cfg, kphi, tanphi, K)
-        H = self._proc.response(sig[:, I_WN] * rate)
-        dpf = (H * (sig[:, I_P2] + 1j * sig[:, I_P1])).imag
-        return np.column_stack([f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt])
+        if self.params.ripple_gains_at_mean:
+            # the ripple's gains G at the state mean (row 0: filterpy's sigma point 0 is the
+            # mean, and single-row calls pass the mean): the oscillation informs A, omega and
+            # Phi but not the soil, whose ripple information is of the size of the empirical
+            # dynamic term's own approximations
+            gx = np.full_like(gx, gx[0]); gz = np.full_like(gz, gz[0]); gt = np.full_like(gt, gt[0])
+        c = sig[:, I_P2] + 1j * sig[:, I_P1]           # A e^{i theta}
+        m, alpha = self._shape
+        if len(m) == 1:
+            H = self._proc.response(sig[:, I_WN] * rate)
+            dpf = (H * c).imag
+        else:
+            # dp = A a(angle) sin(theta), a = sum_m alpha_m e^{i m n_g angle}: each term at
+            # its own frequency (m n_g + k) omega_w through the processing response
+            ng = self._cfg.wheel.grouser_count
+            H = self._proc.response((m[None, :] * ng + sig[:, I_WN][:, None]) * rate)
+            rot = alpha * np.exp(1j * m * ng * angle)
+            dpf = (c * (H @ rot)).imag
+        out = np.column_stack([f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt])
+        if sig.shape[1] > DIM_X:
+            out += sig[:, I_BIAS]
+        return out
 
-    # -- outputs ------------------------------------------------------------------------------
+    def _update_shape(self, z: float | None, slip: float, soil=None) -> None:
+        """Fourier coefficients of the grouser amplitude's modulation a(angle) = A(angle)/A.
+
+        The declared grouser model (Eqs. 5.3-5.8) makes A depend on the wheel angle (the
+        passive stress of the grousers in contact, period 2 pi / n_g), so
+        A(angle) sin(n_g angle + Phi) has a DC part and harmonics besides the fundamental.
+        Its normalised shape, from the declared model at the current sinkage, slip and soil
+        estimate, is built into h(x), so that the filter's A is the mean amplitude and the
+        DC part does not bias the soil.  Smooth wheel (or k'g = 0): a = 1.
+        """
+        cfg = self._cfg
+        d = cfg.dynamic
+        self._shape = (np.array([0.0]), np.array([1.0 + 0j]))
+        if not (self.grouser and d.kg_prime > 0 and self.params.grouser_shape_harmonics > 0):
+            return
+        from .testbed import static_sinkage
+        use = cfg if soil is None else replace(cfg, soil=soil)
+        use = replace(use, dynamic=replace(d, enabled=True))
+        try:
+            zz = static_sinkage(use, slip=slip) if z is None else z
+            ng = cfg.wheel.grouser_count
+            npts = 128
+            ang = np.arange(npts) * (2 * np.pi / ng) / npts
+            a = np.asarray(model.dynamic_amplitude(zz, ang, use, slip), float)
+        except Exception:
+            return
+        if not (np.all(np.isfinite(a)) and a.mean() > 0):
+            return
+        a = a / a.mean()
+        M = self.params.grouser_shape_harmonics
+        m = np.arange(-M, M + 1, dtype=float)
+        alpha = np.array([np.mean(a * np.exp(-1j * mm * ng * ang)) for mm in m])
+        self._shape = (m, alpha)
+
+        # -- outputs ------------------------------------------------------------------------------
+    def _far_from_prior(self) -> str:
+        """The data pull a state beyond ``mismatch_sigma`` prior stds: the model does not
+        describe them (an offset the model-error allowance cannot absorb, or a soil far from
+        its declared prior)."""
+        p, x = self.params, self.ukf.x
+        out = []
+        if self.dim_x > DIM_X:
+            scale = self._bias_scale()
+            for name, unit, v, sc in zip(("drawbar pull", "normal force", "torque"),
+                                         ("N", "N", "N m"), x[I_BIAS], scale):
+                if abs(v) > p.mismatch_sigma * sc:
+                    out.append(f"{name} offset {v:+.3g} {unit} beyond the model-error "
+                               f"allowance ({p.mismatch_sigma:g} x {sc:.3g} {unit})")
+        x0 = self._x_prior0
+        for name, i, sd in (("kphi_prime", I_KPHI, p.kphi_prior_rel_std),
+                            ("phi_deg", I_PHI, p.phi_prior_std_deg),
+                            ("K_m", I_K, p.K_prior_rel_std)):
+            if abs(x[i] - x0[i]) > p.mismatch_sigma * sd:
+                out.append(f"{name} {abs(x[i] - x0[i]) / sd:.1f} prior stds from the declared prior")
+        return "; ".join(out)
+
     def held(self) -> tuple[str, ...]:
         """Soil parameters the data has not informed: posterior std > ``held_fraction`` x prior.
 
@@ -796,7 +918,7 @@ class OnlineEstimator:
         vals["wavenumber"] = (float(x[I_WN]), float(sd[I_WN]))
         vals["slip"] = (float(b["slip"]), 0.0)
         # predictions at the posterior mean
-        h = self._hx_batch(x[None, :], b["geo"], rate)[0]
+        h = self._hx_batch(x[None, :], b["geo"], rate, b["angle"])[0]
         meas = b["meas"]
         pred = {"sinkage_m": float(b["z"])}
         pred.update({ch: float(h[i]) for i, ch in enumerate(MEAS_CHANNELS)})
@@ -834,6 +956,9 @@ class OnlineEstimator:
             return "WARN", f"rejected samples ({counts}); last: {self._last_reject_reason}"
         if self._nis_avg > p.nis_warn:
             return "WARN", f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+        far = self._far_from_prior()
+        if far:
+            return "WARN", f"model mismatch: {far}"
         if self._r_scale > p.noise_inflation_warn:
             return "WARN", (f"model mismatch: measurement noise inflated x{self._r_scale:.0f} "
                             f"to match the innovations")
