@@ -404,3 +404,27 @@ def test_fast_reader_equals_rosbags_reader(small, tmp_path):
     # a damaged chunk is not read silently: the fast path declines, rosbags names it
     bad = _make_case("corrupt_chunk", small[0], tmp_path)
     assert bagio._collect_fast(bad, wanted) is None
+
+
+def test_metadata_decodes_under_rosbag2_jazzy_rules(small):
+    """The fields rosbag2 (Jazzy, metadata v9) requires, with the value forms it parses:
+    QoS enums as rmw's strings, durations as {sec, nsec}, custom_data a mapping."""
+    meta = yaml.safe_load((small[0] / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    for key in ("version", "storage_identifier", "duration", "starting_time", "message_count",
+                "topics_with_message_count", "compression_format", "compression_mode",
+                "relative_file_paths", "files", "custom_data", "ros_distro"):
+        assert key in meta, key
+    assert isinstance(meta["custom_data"], dict) and isinstance(meta["ros_distro"], str)
+    assert meta["compression_mode"] == "" and meta["compression_format"] == ""   # chunk-level zstd
+    assert meta["files"][0]["path"] == meta["relative_file_paths"][0]
+    assert meta["files"][0]["message_count"] == meta["message_count"]
+    last = max(bagio.read_bag(small[0]).stamp_ns)
+    assert meta["starting_time"]["nanoseconds_since_epoch"] + meta["duration"]["nanoseconds"] == last
+    for t in meta["topics_with_message_count"]:
+        for q in t["topic_metadata"]["offered_qos_profiles"]:
+            assert q["history"] in ("keep_last", "keep_all") and q["depth"] >= 1
+            assert q["reliability"] == "reliable"
+            assert q["durability"] in ("volatile", "transient_local")
+            assert q["liveliness"] == "automatic"
+            for d in ("deadline", "lifespan", "liveliness_lease_duration"):
+                assert set(q[d]) == {"sec", "nsec"} and q[d]["sec"] >= 0

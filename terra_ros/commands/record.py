@@ -21,7 +21,6 @@ import numpy as np
 from ..core import bagio
 from ..core.config import (ConfigError, SoilParams, TestbedConfig, config_to_dict,
                            contract_config_dict, load_config, validate)
-from ..core.testbed import SampleBlock, VirtualTestbed
 
 
 def add_parser(sub):
@@ -112,11 +111,12 @@ class _Progress:
 
 
 def simulate_schedule(cfg: TestbedConfig, duration_s: float, *, seed: int = 0, effects=(),
-                      schedule=None, progress=None) -> tuple[SampleBlock, list]:
+                      schedule=None, progress=None):
     """Run the testbed; ``schedule`` is a list of (t_start_s, slip) applied with set_slip.
 
-    Returns the block and the segments [(t0, t1, slip)] of constant slip.
+    Returns the SampleBlock and the segments [(t0, t1, slip)] of constant slip.
     """
+    from ..core.testbed import SampleBlock, VirtualTestbed   # scipy: only when simulating
     fs = cfg.run.sample_rate_Hz
     n_total = int(round(duration_s * fs))
     if n_total < 2:
@@ -142,7 +142,7 @@ def simulate_schedule(cfg: TestbedConfig, duration_s: float, *, seed: int = 0, e
     return SampleBlock.concatenate(blocks), segments
 
 
-def _steady_means(block: SampleBlock, segments, settle_s: float) -> list[dict]:
+def _steady_means(block, segments, settle_s: float) -> list[dict]:
     out = []
     for t0, t1, slip in segments:
         # steady state: after the settle time, and the second half of each segment

@@ -260,8 +260,11 @@ def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = Fal
 
 def main(argv=None) -> int:
     """Console entry point (``ros2 run terra_ros replay BAG``): same as ``terra-ros replay``."""
+    from rclpy.utilities import remove_ros_args
+
     from ..cli import main as cli_main
-    return cli_main(["replay", *(sys.argv[1:] if argv is None else argv)])
+    args = remove_ros_args(sys.argv if argv is None else ["replay", *argv])[1:]
+    return cli_main(["replay", *args])
 
 
 if __name__ == "__main__":
