@@ -46,7 +46,7 @@ def message_class(msgtype: str):
 
 def _qos_for(info: bagio.TopicInfo):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    if info.transient_local:
+    if info.transient_local or info.name == bagio.CONFIG:    # the contract latches the config
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -71,9 +71,17 @@ class BagReplayer:
             if missing:
                 raise bagio.BagError(f"{path}: no topic {', '.join(missing)} in the bag")
             infos = [i for i in infos if i.name in topics]
-        self.topics = [i.name for i in infos]
-        self.publishers = {i.name: node.create_publisher(message_class(i.msgtype), i.name, _qos_for(i))
-                           for i in infos}
+        self.publishers = {}
+        for i in infos:
+            try:
+                cls = message_class(i.msgtype)
+            except bagio.BagError as exc:
+                if i.name in bagio.CONTRACT_TOPICS:
+                    raise
+                self.log(f"replay: skipping {i.name}: {exc}")
+                continue
+            self.publishers[i.name] = node.create_publisher(cls, i.name, _qos_for(i))
+        self.topics = list(self.publishers)
         self.clock_pub = None
         self.clock_period = 1.0 / clock_hz if clock_hz > 0 else 0.01
         if clock:
