@@ -6,9 +6,9 @@ dynamic term of Eq. 4.17, split as in :func:`terra_ros.core.model.force_parts`):
 
     F(z) = F0(z; k'phi, phi, K) + dp(t) * G(z; k'phi, phi, K),    dp = A sin(theta)
 
-State (6)::
+State (9)::
 
-    x = [ln k'phi, phi [deg], ln K, p1, p2, k]
+    x = [ln k'phi, phi [deg], ln K, p1, p2, k, b_DP, b_Fz, b_T]
 
 ``(p1, p2) = A (sin theta, cos theta)`` is an in-phase/quadrature pair that turns by
 ``k * ds`` between updates.  ``s`` is the coordinate the ripple is tied to:
@@ -17,7 +17,14 @@ State (6)::
   [rad/m] and omega = k V (ERRATA 4: the thesis' Eq. 4.22 is ~36.7 (1 - i), ripples at a
   fixed spacing in the terrain);
 * grouser wheel: the wheel angle, so k is the number of ripples per wheel revolution
-  (truth n_g, Eq. 5.2 with ERRATA 1) and omega = k omega_w.
+  (truth n_g, Eq. 5.2 with ERRATA 1) and omega = k omega_w.  The declared grouser model
+  makes A depend on the wheel angle (Eqs. 5.3-5.8); its normalised modulation a(angle) is
+  built into h(x) (:meth:`OnlineEstimator._update_shape`), so A is the mean amplitude.
+
+``b`` are slowly varying offsets of the three forces: the systematic model error, carried
+as correlated error (prior ``bias_rel`` x W) rather than as a large white noise floor.
+The ripple gains G are taken at the state mean: the oscillation informs A, omega and Phi,
+the soil comes from the mean forces.
 
 Measured sinkage z is an input of h(x) (it is measured); the measurements are drawbar pull,
 normal force and torque.  Slip is derived from joint velocity and carriage speed (Eq. 3.17).
