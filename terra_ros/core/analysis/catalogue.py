@@ -278,7 +278,7 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
             m = cfg.wheel.grouser_count * h
             add(PressureFamily("thesis_oscillation" + (f"_x{h}" if h > 1 else ""), m * ww,
                                "angle", multiple=m, evidence=ev_txt,
-                               law="grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)"))
+                               law=(f"{h} x " if h > 1 else "") + "grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)"))
         elif lab.startswith("smooth-wheel ripple, Eq. 4.22"):
             add(PressureFamily("thesis_oscillation", f, "time", omega=f, evidence=ev_txt,
                                law="Eq. 4.22 omega = -36.9 i + 36.5"))
