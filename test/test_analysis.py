@@ -179,3 +179,15 @@ def test_bundled_bag_against_the_classic_model(capsys, bag):
     assert top["parameters"]["amplitude_Pa"] == pytest.approx(truth["amplitude_Pa"], rel=0.15)
     for ch in ("sinkage_m", "normal_force_N"):
         assert j["rms_after"][ch] <= 0.5 * j["rms_before"][ch]
+
+
+def test_changing_operating_point_is_refused(capsys, tmp_path):
+    from terra_ros.core.config import contract_config_dict
+    cfg = load_config(CONFIG_DIR / "smooth_wheel.yaml").with_overrides(duration_s=2)
+    blk = simulate(cfg)
+    v = blk.carriage_speed_m_s.copy()
+    v[len(v) // 2:] *= 0.5                                  # slip 0.25 -> 0.625 half-way
+    bagio.write_bag(tmp_path / "steps", replace(blk, carriage_speed_m_s=v), contract_config_dict(cfg))
+    rc = cli.main(["analyze", str(tmp_path / "steps"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "slip changes" in err and "\n" not in err

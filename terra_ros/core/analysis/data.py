@@ -77,6 +77,14 @@ class RunData:
             raise AnalysisError(f"{self.source}: sampling is not uniform (gaps in the data)")
         if np.median(self.wheel_speed_rad_s) <= 0:
             raise AnalysisError(f"{self.source}: the wheel does not turn (omega_w <= 0)")
+        # one operating point per analysis: the slip (Eq. 3.17) must not change
+        wr = self.wheel_speed_rad_s * self.declared.wheel.radius_m
+        inst = (wr - self.carriage_speed_m_s) / np.where(wr > 0, wr, np.nan)
+        q = max(n // 4, 1)
+        a, b = float(np.nanmedian(inst[:q])), float(np.nanmedian(inst[-q:]))
+        if abs(a - b) > 0.03:
+            raise AnalysisError(f"{self.source}: the slip changes during the run ({a:.3g} -> {b:.3g}); "
+                                "analyze one operating point at a time")
         return self
 
     # -- derived -----------------------------------------------------------------------------
