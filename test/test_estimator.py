@@ -41,7 +41,8 @@ def truth_at(cfg, blk, t, window_s=2.0, phase=True):
     i = min(int(np.searchsorted(blk.t_s, t)), len(blk) - 1)
     m = (blk.t_s > t - window_s) & (blk.t_s <= t)
     out = {"kphi_prime": cfg.soil.kphi_prime, "phi_deg": cfg.soil.phi_deg, "K_m": cfg.soil.K_m,
-           "omega_rad_s": float(blk.omega_rad_s[i]), "amplitude_Pa": float(blk.amplitude_Pa[m].mean())}
+           "omega_rad_s": float(blk.omega_rad_s[i]), "amplitude_Pa": float(blk.amplitude_Pa[m].mean()),
+           "slip": float(blk.slip[i])}
     if phase:   # only meaningful for runs at one operating point from t = 0
         if cfg.wheel.has_grousers:
             ph = blk.phase_arg_rad[i] - cfg.wheel.grouser_count * blk.wheel_angle_rad[i]
@@ -86,7 +87,8 @@ def test_smooth_preset_slip_05_accuracy_and_consistency():
     final, hist = estimate_arrays(declared(cfg), blk)
     check_accuracy(at_time(hist, 10.0), truth_at(cfg, blk, 10.0), omega_tol=0.03)
     cov = coverage(cfg, blk, hist, t0=4.0)
-    assert set(cov) == {"kphi_prime", "phi_deg", "K_m", "omega_rad_s", "amplitude_Pa", "phase_rad"}
+    assert set(cov) == {"kphi_prime", "phi_deg", "K_m", "omega_rad_s", "amplitude_Pa", "phase_rad",
+                        "slip"}
     assert min(cov.values()) >= 0.9, cov
 
 

@@ -717,7 +717,9 @@ class OnlineEstimator:
                 self._r_scale = max(1.0, self._r_scale * (1.0 - alpha * 0.5))
         self._prev_block = (t, s)
         self._updates += 1
-        self._last_block = {"t": t, "z": z, "slip": slip, "s": s, "rate": rate, "ww": ww,
+        raw_slip = (ww * r - v) / (ww * r)
+        self._last_block = {"t": t, "z": z, "slip": slip, "raw_slip": raw_slip, "s": s,
+                            "rate": rate, "ww": ww,
                             "meas": (dp, fz, tq), "geo": geo, "angle": ang}
         self._estimate_cache = None
         return True
@@ -923,7 +925,9 @@ class OnlineEstimator:
         sph = math.sqrt(max(float(g @ P[np.ix_(idx, idx)] @ g), 0.0))
         vals["phase_rad"] = (float(phase), min(sph, math.pi / math.sqrt(3)))
         vals["wavenumber"] = (float(x[I_WN]), float(sd[I_WN]))
-        vals["slip"] = (float(b["slip"]), 0.0)
+        # slip as the forces saw it (through the data filter); its std: a 1e-4 resolution
+        # floor and the lag behind the raw speeds during a slip change
+        vals["slip"] = (float(b["slip"]), math.hypot(1e-4, b["slip"] - b["raw_slip"]))
         # predictions at the posterior mean
         h = self._hx_batch(x[None, :], b["geo"], rate, b["angle"])[0]
         meas = b["meas"]
