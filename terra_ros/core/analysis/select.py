@@ -143,7 +143,7 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             k = k_cur + _n_scored_params(cand)
             H = ev.criterion(lin, ev.test, k)
             cost_tr = ev.weighted_cost(lin, ev.train)
-            results.append((H, cand, th_try, cost_tr, k))
+            results.append((H, cand, th_try, cost_tr, k, ev.rms(lin, ev.test)))
         # within a group (step times, knot spacings) keep the one best on the *train* part
         best_in_group = {}
         for r in results:
@@ -151,13 +151,13 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             if g not in best_in_group or r[3] < best_in_group[g][3]:
                 best_in_group[g] = r
         results = sorted(best_in_group.values(), key=lambda r: r[0])
-        for H, cand, th_try, _, k in results:
+        for H, cand, th_try, _, k, rms_lin in results:
             screened.append({"round": rnd + 1, "name": cand.name, "kind": cand.kind,
                              "delta_H_linearised": H - H_cur,
-                             "rms_held_out_linearised": None})
+                             "rms_held_out_linearised": rms_lin})
         if not results or results[0][0] > H_cur - DELTA_H:
             break
-        H, cand, th_try, _, k = results[0]
+        H, cand, th_try, _, k, _ = results[0]
         fams2 = fams + [cand]
         say(f"  refitting with {cand.name} (whole simulations)")
         if cand.holdout_refit:
