@@ -34,8 +34,8 @@ estimator:
   q_bias_rel: 0.05
   # structural model error, added to the published stds (relative unless named _deg)
   kphi_std_floor_rel: 0.005
-  phi_std_floor_deg: 0.2
-  K_std_floor_rel: 0.03
+  phi_std_floor_deg: 1.0
+  K_std_floor_rel: 0.1
   amplitude_std_floor_rel: 0.04
   omega_std_floor_rel: 0.003
   adaptive_noise: true   # scale R by the running NIS when it exceeds 1

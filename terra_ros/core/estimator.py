@@ -135,8 +135,8 @@ class EstimatorParams:
     q_bias_rel: float = 0.05
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.005
-    phi_std_floor_deg: float = 0.2
-    K_std_floor_rel: float = 0.03
+    phi_std_floor_deg: float = 1.0
+    K_std_floor_rel: float = 0.1
     amplitude_std_floor_rel: float = 0.04
     omega_std_floor_rel: float = 0.003
     adaptive_noise: bool = True            # scale R by the running NIS when it exceeds 1
