@@ -68,9 +68,13 @@ def test_record_slip_steps_soil_override_and_log_rate(tmp_path):
     out = tmp_path / "steps"
     r = terra(["record", "--config", SMOOTH, "--slip-steps", "0.3,0.6", "--step-every", 1.0,
                "--settle", 0.5, "--soil", "kphi_prime=55,phi_deg=33,K_m=0.02",
-               "--log-rate", 250, "--out", out])
+               "--log-rate", 250, "--undeclared-dynamic", "--no-sensor", "--out", out])
     assert r.returncode == 0, r.stderr
     data = bagio.read_bag(out)
+    declared = yaml.safe_load(data.config_yaml)
+    assert declared["dynamic"]["enabled"] is False and declared["sensor"]["filtered"] is False
+    assert data.truth["simulation"]["dynamic"]["enabled"] is True          # simulated anyway
+    assert data.truth["simulation"]["sensor"]["enabled"] is False
     preset = load_config(SMOOTH)
     sim_soil = data.truth["simulation"]["soil"]
     assert (sim_soil["kphi_prime"], sim_soil["phi_deg"], sim_soil["K_m"]) == (55.0, 33.0, 0.02)
@@ -86,7 +90,7 @@ def test_record_slip_steps_soil_override_and_log_rate(tmp_path):
     assert [m["slip"] for m in means] == [0.3, 0.6]
     sim_cfg = preset.with_overrides(slip=0.6)
     assert means[1]["omega_rad_s"] == pytest.approx(model.oscillation_frequency(sim_cfg, 0.6))
-    assert yaml.safe_load(data.config_yaml)["run"]["slip_schedule"] == [[0.0, 0.3], [1.5, 0.6]]
+    assert declared["run"]["slip_schedule"] == [[0.0, 0.3], [1.5, 0.6]]
 
 
 @pytest.mark.parametrize("args,needle", [
