@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, NamedTuple
 
@@ -553,7 +553,6 @@ class OnlineEstimator:
         ukf.R = self._R0.copy()
         self.ukf = ukf
         self._x_prior0 = x0.copy()
-        self._P_prior0 = P0.copy()
         self._last_t: float | None = None
         self._last_v = 0.0
         self._X = 0.0                     # terrain distance since the (re)start [m]
@@ -690,7 +689,6 @@ class OnlineEstimator:
                 ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
                 ukf.x_prior = ukf.x.copy()
                 ukf.P_prior = ukf.P.copy()
-            x_pr, P_pr = ukf.x.copy(), ukf.P.copy()
             meas = np.array([dp, fz, tq])
             R = self._R0 * self._r_scale
             nis, gated = ukf.update_batch(meas, R, self.params.nis_gate, geo=geo, rate=rate,
@@ -700,7 +698,6 @@ class OnlineEstimator:
                 raise np.linalg.LinAlgError("non-finite state or covariance")
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
-            self.filter_error = f"filter reset after numerical failure ({exc})"
             self.resets += 1
             keep = self.rejected
             self.reset()
@@ -978,7 +975,8 @@ class OnlineEstimator:
         if held:
             note = (f"; {', '.join(held)} held near prior (not separable at the slips seen,"
                     f" slip span {self._slip_max - self._slip_min:.2f})")
-        return "OK", f"tracking ({self._updates} updates){note}"
+        gated = f", {self._gated} down-weighted" if self._gated else ""
+        return "OK", f"tracking ({self._updates} updates{gated}){note}"
 
 
 # ---------------------------------------------------------------------------------------
