@@ -286,3 +286,10 @@ def test_replay_bad_bag_one_line(tmp_path, ros_env):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert r.stderr.strip() == f"terra-ros: error: bag not found: {tmp_path / 'nothing'}"
+
+
+def test_replay_unknown_topic_one_line(short_bag, ros_env):
+    r = subprocess.run(TERRA + ["replay", str(short_bag), "--topics", "/nope"], cwd=REPO, env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == f"terra-ros: error: {short_bag}: no topic /nope in the bag"
