@@ -8,7 +8,8 @@ estimator:
     diagnostics_period_s: 0.5          # /diagnostics, steady clock (also when the data stops)
     topic_timeout_s: 2.0               # a measurement topic silent this long is reported
     event_hold_s: 5.0                  # resets / rejected / unpaired stay reported this long
-    max_pending: 500                   # incomplete stamps kept while pairing (0.5 s at 1 kHz)
+    max_pending: 3000                  # incomplete stamps kept while pairing (3 s at 1 kHz: DDS resends)
+    pair_window_s: 2.0                 # an incomplete stamp this far behind a complete one is dropped
     drain_budget: 2000                 # queued measurement messages taken per executor callback
     qos_depth: 2000                    # history depth of the measurement subscriptions
     diagnostics_name: terra_ros/estimator

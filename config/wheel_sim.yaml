@@ -15,6 +15,7 @@ wheel_sim:
     batch_period_s: 0.02          # publishing timer period [s] (20 samples a tick at 1 kHz)
     truth_period_s: 1.0           # simulated seconds between /sim/truth messages
     qos_depth: 2000               # history depth of the measurement publishers (reliable resend window)
+    mute: ""                      # fault injection: comma-separated measurement topics not published
     prior_kphi_prime: 0.0         # declared soil_prior on /testbed/config; 0 = the preset's value
     prior_phi_deg: 0.0
     prior_K_m: 0.0

@@ -44,7 +44,8 @@ PARAMS = {
     "diagnostics_period_s": (0.5, "period of /diagnostics (steady clock) [s]"),
     "topic_timeout_s": (2.0, "a measurement topic silent this long is reported [s]"),
     "event_hold_s": (5.0, "how long a reset / unpaired messages stay reported [s]"),
-    "max_pending": (500, "incomplete sample stamps kept while pairing"),
+    "max_pending": (3000, "incomplete sample stamps kept while pairing"),
+    "pair_window_s": (2.0, "an incomplete stamp this far behind a complete one is dropped [s]"),
     "drain_budget": (2000, "queued measurement messages taken per executor callback"),
     "qos_depth": (2000, "history depth of the measurement subscriptions"),
     "diagnostics_name": ("terra_ros/estimator", "DiagnosticStatus.name"),
@@ -73,7 +74,8 @@ class EstimatorNode(Node):
 
         self.est: OnlineEstimator | None = None
         self.config_error: str | None = None
-        self.pairer = msgs.StampPairer(max_pending=int(p["max_pending"]))
+        self.pairer = msgs.StampPairer(max_pending=int(p["max_pending"]),
+                                       stale_ns=int(float(p["pair_window_s"]) * 1e9))
         self.origin_ns: int | None = None          # stamp of t_s = 0 for the core
         self.phase_origin_ns: int | None = None    # first sample since the last (re)start
         self._seen_resets = 0

@@ -239,3 +239,65 @@ class Monitor:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# -- simulator + estimator + monitor -------------------------------------------------------------
+class Rig:
+    """wheel_sim and estimator as separate processes plus a :class:`Monitor`, on one domain.
+
+    With ``rate_factor != 1`` (or ``publish_clock``) the simulator is the clock source and the
+    estimator and the monitor run on ``use_sim_time``.  Always use as a context manager (or
+    call :meth:`close`): the child processes are stopped however the block ends.
+    """
+
+    def __init__(self, domain_id: int, sim: dict | None = None, estimator: dict | None = None,
+                 rate_factor: float = 1.0, publish_clock: bool | None = None, env: dict | None = None,
+                 log_dir=None, start_estimator: bool = True):
+        self.domain_id = int(domain_id)
+        clock = (rate_factor != 1.0) if publish_clock is None else bool(publish_clock)
+        self.sim_params = {"rate_factor": rate_factor, "publish_clock": clock, **(sim or {})}
+        self.est_params = {"use_sim_time": clock, **(estimator or {})}
+        self.env = dict(env) if env is not None else local_env(self.domain_id)
+        self.env["ROS_DOMAIN_ID"] = str(self.domain_id)
+        self.log_dir = log_dir
+        self.start_estimator = start_estimator
+        self.sim: subprocess.Popen | None = None
+        self.est: subprocess.Popen | None = None
+        self.monitor: Monitor | None = None
+        self._logs = []
+
+    def _log(self, name):
+        if self.log_dir is None:
+            return None
+        f = open(os.path.join(str(self.log_dir), f"{name}.log"), "w")
+        self._logs.append(f)
+        return f
+
+    def start(self) -> "Rig":
+        try:
+            self.monitor = Monitor(self.domain_id)
+            if self.start_estimator:
+                self.est = start_node("estimator", self.est_params, self.env, log=self._log("estimator"))
+            self.sim = start_node("wheel_sim", self.sim_params, self.env, log=self._log("wheel_sim"))
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        for p in (self.sim, self.est):
+            stop_process(p)
+        if self.monitor is not None:
+            self.monitor.close()
+            self.monitor = None
+        for f in self._logs:
+            f.close()
+
+    def alive(self) -> bool:
+        return all(p is None or p.poll() is None for p in (self.sim, self.est))
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()

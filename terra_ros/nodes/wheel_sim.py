@@ -51,11 +51,12 @@ PARAMS = {
     "batch_period_s": (0.01, "wall-clock period of the publishing timer [s]"),
     "truth_period_s": (1.0, "simulated time between /sim/truth messages [s]"),
     "qos_depth": (2000, "history depth of the measurement publishers (resend window)"),
+    "mute": ("", "fault injection: comma-separated measurement topics not published"),
     "prior_kphi_prime": (0.0, "declared soil_prior k'phi (0: the preset's value)"),
     "prior_phi_deg": (0.0, "declared soil_prior phi [deg] (0: the preset's value)"),
     "prior_K_m": (0.0, "declared soil_prior K [m] (0: the preset's value)"),
 }
-MUTABLE = ("slip", "load_N", "rate_factor")
+MUTABLE = ("slip", "load_N", "rate_factor", "mute")
 
 
 
@@ -100,12 +101,14 @@ class WheelSim(Node):
         self.truth_period = as_float(p["truth_period_s"], "truth_period_s")
         self.prior = {k: as_float(p["prior_" + k], "prior_" + k)
                       for k in ("kphi_prime", "phi_deg", "K_m")}
+        self.muted = self._check_mute(p["mute"])
 
         depth = int(p["qos_depth"])
         self.pub_wrench = self.create_publisher(WrenchStamped, msgs.WRENCH_TOPIC, depth)
         self.pub_sinkage = self.create_publisher(PointStamped, msgs.SINKAGE_TOPIC, depth)
         self.pub_joint = self.create_publisher(JointState, msgs.JOINT_TOPIC, depth)
         self.pub_carriage = self.create_publisher(TwistStamped, msgs.CARRIAGE_TOPIC, depth)
+        self.pubs = (self.pub_wrench, self.pub_sinkage, self.pub_joint, self.pub_carriage)
         self.pub_config = self.create_publisher(String, msgs.CONFIG_TOPIC, msgs.LATCHED)
         self.pub_truth = self.create_publisher(String, msgs.TRUTH_TOPIC, msgs.LATCHED)
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
@@ -139,12 +142,26 @@ class WheelSim(Node):
             raise ValueError(f"rate_factor must be > 0 (got {v!r})")
         return v
 
+    @staticmethod
+    def _check_mute(value) -> frozenset:
+        if not isinstance(value, str):
+            raise ValueError(f"mute must be a string of topic names (got {value!r})")
+        topics = frozenset(t.strip() for t in value.split(",") if t.strip())
+        unknown = topics - set(msgs.MEASUREMENT_TOPICS)
+        if unknown:
+            raise ValueError(f"mute: unknown topic(s) {', '.join(sorted(unknown))} "
+                             f"(measurement topics: {', '.join(msgs.MEASUREMENT_TOPICS)})")
+        return topics
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate first (nothing changes unless every parameter is acceptable), then apply."""
         slip, load, rate_factor = self.tb.slip, self.tb.load, self.rate_factor
+        muted = self.muted
         try:
             for prm in params:
-                if prm.name == "slip":
+                if prm.name == "mute":
+                    muted = self._check_mute(prm.value)
+                elif prm.name == "slip":
                     slip = as_float(prm.value, "slip")
                 elif prm.name == "load_N":
                     load = as_float(prm.value, "load_N")
@@ -161,6 +178,12 @@ class WheelSim(Node):
             self.get_logger().warning(f"parameter change rejected: {reason}")
             return SetParametersResult(successful=False, reason=reason)
         changed = []
+        operating_point = (self.tb.slip, self.tb.load)
+        if (slip, load) != operating_point and self._amp_n:
+            self._publish_truth()               # close the truth window of the old point
+        if muted != self.muted:
+            self.muted = muted
+            changed.append(f"muted = {sorted(muted)}")
         if slip != self.tb.slip:
             self.tb.set_slip(slip)
             changed.append(f"slip = {slip:g}")
@@ -173,6 +196,7 @@ class WheelSim(Node):
             changed.append(f"rate_factor = {rate_factor:g}")
         if changed:
             self.get_logger().info("changed: " + ", ".join(changed))
+        if (slip, load) != operating_point:     # what the experimenter declares changed
             self.publish_config()
             self._publish_truth()
         return SetParametersResult(successful=True)
@@ -206,6 +230,8 @@ class WheelSim(Node):
             out["phase_stamp_ns"] = self.stamp_ns(tb.n - 1)
         if self.failed:
             out["failed"] = self.failed
+        if self.muted:
+            out["muted"] = sorted(self.muted)
         return out
 
     def _publish_truth(self) -> None:
@@ -239,11 +265,11 @@ class WheelSim(Node):
             self._publish_truth()
             return
         stamps = [self.stamp_ns(self.n_pub + k) for k in range(due)]
-        for w, s, j, c in msgs.block_msgs(blk, stamps):
-            self.pub_wrench.publish(w)
-            self.pub_sinkage.publish(s)
-            self.pub_joint.publish(j)
-            self.pub_carriage.publish(c)
+        pubs = [(i, pub) for i, (topic, pub) in enumerate(zip(msgs.MEASUREMENT_TOPICS, self.pubs))
+                if topic not in self.muted]
+        for sample in msgs.block_msgs(blk, stamps):
+            for i, pub in pubs:
+                pub.publish(sample[i])
         self.n_pub += due
         self._last = blk
         self._amp_sum += float(blk.amplitude_Pa.sum())
