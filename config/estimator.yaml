@@ -50,6 +50,8 @@ estimator:
   rejected_warn_window_s: 5.0   # WARN for this much data after a rejection
   nis_warn: 25.0   # running NIS per channel above this -> WARN
   noise_inflation_warn: 10.0   # adaptive R scale above this -> WARN
+  max_noise_inflation: 30.0   # cap of the adaptive R scale
+  reopen_nis: 4.0   # running NIS/channel above this widens the soil
   mismatch_sigma: 3.5   # a state this many prior stds away -> WARN
   # sigma points (Van der Merwe)
   alpha: 1.0

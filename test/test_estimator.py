@@ -247,3 +247,19 @@ def test_load_change_mid_run_is_tracked():
     check_accuracy(end, tr, omega_tol=0.03)
     assert abs(mid.values["kphi_prime"][0] / cfg.soil.kphi_prime - 1) < 0.05   # kept
     assert est.health()[0] == "OK"
+
+
+def test_undeclared_soil_change_is_followed_and_reported():
+    """A 30 % stiffer patch from t = 6 s (an effect nothing declares): the filter does not go
+    deaf (k'phi moves towards the new soil) and health says the model does not fit."""
+    from terra_ros.core.effects import SoilChange
+
+    cfg = sim_cfg("config/smooth_wheel.yaml", slip=0.5)
+    blk = simulate(cfg, duration_s=12, seed=1, effects=[SoilChange(at_s=6.0, ratio=1.3)])
+    est = OnlineEstimator(declared(cfg))
+    for row in zip(*(getattr(blk, f) for f in Sample._fields)):
+        est.update(Sample(*map(float, row)))
+    kphi = est.estimate().values["kphi_prime"][0]
+    assert kphi > 1.15 * cfg.soil.kphi_prime
+    level, reason = est.health()
+    assert level == "WARN" and "mismatch" in reason

@@ -151,6 +151,8 @@ class EstimatorParams:
     rejected_warn_window_s: float = 5.0    # WARN for this much data after a rejection
     nis_warn: float = 25.0                 # running NIS per channel above this -> WARN
     noise_inflation_warn: float = 10.0     # adaptive R scale above this -> WARN
+    max_noise_inflation: float = 30.0      # cap of the adaptive R scale
+    reopen_nis: float = 4.0                # running NIS/channel above this widens the soil
     mismatch_sigma: float = 3.5            # a state this many prior stds away -> WARN
     # sigma points (Van der Merwe)
     alpha: float = 1.0
@@ -201,7 +203,7 @@ class EstimatorParams:
                     "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
                     "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s",
-                    "noise_inflation_warn", "mismatch_sigma")
+                    "noise_inflation_warn", "mismatch_sigma", "max_noise_inflation", "reopen_nis")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
@@ -553,6 +555,8 @@ class OnlineEstimator:
         ukf.R = self._R0.copy()
         self.ukf = ukf
         self._x_prior0 = x0.copy()
+        self._P_prior0 = P0.copy()
+        self._faded = 0
         self._last_t: float | None = None
         self._last_v = 0.0
         self._X = 0.0                     # terrain distance since the (re)start [m]
@@ -708,10 +712,14 @@ class OnlineEstimator:
         self._last_nis = nis
         alpha = min(1.0, self._dt_nominal / self.params.nis_time_constant_s)
         self._nis_avg += alpha * (nis / 3.0 - self._nis_avg)
-        if self.params.adaptive_noise:
-            self._r_scale = max(1.0, min(1e4, self._r_scale * (1.0 + alpha * (self._nis_avg - 1.0))))
+        p = self.params
+        if p.adaptive_noise:
+            self._r_scale = max(1.0, min(p.max_noise_inflation,
+                                         self._r_scale * (1.0 + alpha * (self._nis_avg - 1.0))))
             if self._nis_avg < 1.0:
                 self._r_scale = max(1.0, self._r_scale * (1.0 - alpha * 0.5))
+        if self._nis_avg > p.reopen_nis:
+            self._fade_soil(1.0 + alpha * (self._nis_avg - 1.0))
         self._prev_block = (t, s)
         self._updates += 1
         raw_slip = (ww * r - v) / (ww * r)
@@ -720,6 +728,19 @@ class OnlineEstimator:
                             "meas": (dp, fz, tq), "geo": geo, "angle": ang}
         self._estimate_cache = None
         return True
+
+    def _fade_soil(self, factor: float) -> None:
+        """Persistent large innovations (the soil changed under the wheel, an effect the model
+        lacks): widen the soil and offset variances by ``factor`` (correlations kept, capped
+        at the prior) so the filter can follow instead of going deaf."""
+        P = self.ukf.P
+        idx = [I_KPHI, I_PHI, I_K] + list(range(DIM_X, self.dim_x))
+        cap = np.diag(self._P_prior0)
+        f = np.ones(self.dim_x)
+        for i in idx:
+            f[i] = math.sqrt(min(factor, max(cap[i] / max(P[i, i], 1e-300), 1.0)))
+        self.ukf.P = P * np.outer(f, f)
+        self._faded += 1
 
     def _Q(self, dt: float) -> np.ndarray:
         p = self.params
