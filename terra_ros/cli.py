@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo")
+COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo", "demo")
 
 
 class CommandError(Exception):

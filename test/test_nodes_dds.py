@@ -7,14 +7,13 @@ in simulated time (the stamps) with a generous wall-clock timeout.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 
 import pytest
 import yaml
 
-from terra_ros.nodes.monitor import Rig
+from terra_ros.nodes.monitor import Rig, estimate_error, truth_values
 
 RATE = float(os.environ.get("TERRA_ROS_TEST_RATE", "1.5"))
 WALL_PER_SIM = 8.0 / RATE + 1.0      # wall-clock timeout per simulated second (loaded CI)
@@ -24,34 +23,9 @@ SMOOTH = {"config": "smooth_wheel.yaml", "load_N": 15.0, "slip": 0.5, "eta": 0.8
           "sensor_noise": True, "seed": 1}
 
 
-# -- truth from /sim/truth ------------------------------------------------------------------------
+# -- helpers (truth from /sim/truth) ----------------------------------------------------------------
 def truth_value(name: str, truth: dict, phase_origin_s: float | None = None) -> float:
-    """What the simulator was given / computed, for the estimate ``name``."""
-    cfg = truth["config"]
-    soil = cfg["soil"]
-    if name in ("kphi_prime", "phi_deg", "K_m"):
-        return soil[name]
-    if name == "amplitude_Pa":
-        return truth["amplitude_Pa"]
-    if name == "omega_rad_s":
-        return truth["omega_rad_s"]
-    if name == "wavenumber":
-        ng = cfg["wheel"]["grousers"]["count"]
-        if ng:
-            return float(ng)         # ripples per wheel revolution (Eq. 5.2, ERRATA 1)
-        V = (1.0 - truth["slip"]) * cfg["run"]["wheel_speed_rad_s"] * cfg["wheel"]["radius_m"]
-        return truth["omega_rad_s"] / V
-    if name == "phase_rad":
-        # Phi of sin(k X + Phi), X from the estimator's first sample: the simulator's phase
-        # argument carried back to that sample at the simulator's omega
-        back = truth["phase_stamp_ns"] * 1e-9 - phase_origin_s
-        return truth["phase_arg_rad"] - truth["omega_rad_s"] * back
-    raise KeyError(name)
-
-
-def error(name: str, value: float, truth: float) -> float:
-    e = value - truth
-    return math.remainder(e, 2 * math.pi) if name == "phase_rad" else e
+    return truth_values(truth, phase_origin_s)[name]
 
 
 def latest_truth(m) -> dict:
@@ -115,7 +89,7 @@ def test_smooth_wheel_converges_is_consistent_and_resets(ros_domain, tmp_path):
         wait_stamp(m, 16.0)
         declared = yaml.safe_load(m.config)
         tr = latest_truth(m)
-        assert declared["soil_prior"]["kphi_prime"] == pytest.approx(0.75 * tr["config"]["soil"]["kphi_prime"])
+        assert declared["soil_prior"]["kphi_prime"] == pytest.approx(0.75 * tr["simulation"]["soil"]["kphi_prime"])
 
         # within 10 s of simulated time
         errs = {}
@@ -132,7 +106,7 @@ def test_smooth_wheel_converges_is_consistent_and_resets(ros_domain, tmp_path):
         for name in QUANTITIES:
             rows = [r for r in list(m.estimates[name]) if 5.0 <= r[0] <= 16.0]
             assert len(rows) > 50, name
-            inside = sum(abs(error(name, v, truth_value(name, tr, origin))) <= 2 * s
+            inside = sum(abs(estimate_error(name, v, truth_value(name, tr, origin))) <= 2 * s
                          for _, v, s, _ in rows) / len(rows)
             assert inside >= 0.9, f"{name}: truth inside +-2 sigma only {100 * inside:.0f} % of the time"
 
@@ -166,7 +140,7 @@ def test_grouser_wheel_frequency_and_amplitude(ros_domain, tmp_path):
         m = rig.monitor
         wait_stamp(m, 10.0)
         tr = latest_truth(m)
-        cfg = tr["config"]
+        cfg = tr["simulation"]
         ng, ww = cfg["wheel"]["grousers"]["count"], cfg["run"]["wheel_speed_rad_s"]
         assert ng == 16
         _, om, s_om, _ = estimate_at(m, "omega_rad_s", 10.0)

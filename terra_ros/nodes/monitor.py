@@ -9,6 +9,7 @@ benchmark.
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -31,6 +32,46 @@ from std_srvs.srv import Trigger
 from ..core.estimator import ESTIMATE_UNITS
 from . import msgs
 
+
+
+# -- ground truth ------------------------------------------------------------------------------
+def truth_values(doc: dict, phase_origin_s: float | None = None) -> dict:
+    """The estimated quantities' true values from a ``/sim/truth`` document.
+
+    Reads wheel_sim's document and the bundled bags' (both keep the simulation config under
+    ``simulation`` and the dynamic term's ``amplitude_Pa`` / ``omega_rad_s`` at the top).
+    ``phase_rad`` needs the stamp of the estimator's first sample (``phase_origin_s``): the
+    estimator's Phi is that of sin(k X + Phi) with X the distance from that sample.
+    """
+    sim = doc.get("simulation") or {}
+    out: dict = {}
+    soil = sim.get("soil") or {}
+    for n in ("kphi_prime", "phi_deg", "K_m"):
+        if isinstance(soil.get(n), (int, float)):
+            out[n] = float(soil[n])
+    for n in ("amplitude_Pa", "omega_rad_s"):
+        if isinstance(doc.get(n), (int, float)):
+            out[n] = float(doc[n])
+    slip = doc.get("slip", (sim.get("run") or {}).get("slip"))
+    wheel = sim.get("wheel") or {}
+    ng = (wheel.get("grousers") or {}).get("count", 0)
+    if ng:
+        out["wavenumber"] = float(ng)          # ripples per wheel revolution (Eq. 5.2, ERRATA 1)
+    elif "omega_rad_s" in out and slip is not None and sim.get("run"):
+        V = (1.0 - float(slip)) * sim["run"]["wheel_speed_rad_s"] * wheel["radius_m"]
+        out["wavenumber"] = out["omega_rad_s"] / V
+    if slip is not None:
+        out["slip"] = float(slip)
+    if phase_origin_s is not None and "phase_arg_rad" in doc and "omega_rad_s" in out:
+        back = doc["phase_stamp_ns"] * 1e-9 - phase_origin_s
+        out["phase_rad"] = math.remainder(doc["phase_arg_rad"] - out["omega_rad_s"] * back, 2 * math.pi)
+    return out
+
+
+def estimate_error(name: str, value: float, truth: float) -> float:
+    """value - truth (phase wrapped to [-pi, pi])."""
+    e = value - truth
+    return math.remainder(e, 2 * math.pi) if name == "phase_rad" else e
 
 
 # -- processes ---------------------------------------------------------------------------------

@@ -219,7 +219,7 @@ class WheelSim(Node):
                "slip": tb.slip, "load_N": tb.load, "omega_rad_s": float(tb.omega),
                "static_sinkage_m": float(tb.z_eq), "sample_rate_Hz": self.rate,
                "seed": self.seed, "preset": self.preset_path, "lagged_samples": self.lagged,
-               "config": config_to_dict(tb.cfg)}
+               "simulation": config_to_dict(tb.cfg)}
         if self._amp_n:
             out["amplitude_Pa"] = self._amp_sum / self._amp_n
             out["amplitude_min_Pa"] = self._amp_min
