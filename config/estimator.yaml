@@ -31,7 +31,8 @@ estimator:
   # slowly varying offsets of (DP, Fz, T) as states: prior std bias_rel * (W, W, W r),
   # random walk q_bias_rel of that per sqrt(s); 0 disables the three states
   bias_rel: 0.02
-  q_bias_rel: 0.05
+  q_bias_rel: 0.2
+  reopen_bias_on_slip_change: false   # True: offsets belong to one slip
   # structural model error, added to the published stds (relative unless named _deg)
   kphi_std_floor_rel: 0.005
   phi_std_floor_deg: 1.0

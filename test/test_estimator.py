@@ -220,7 +220,10 @@ def test_slip_change_mid_run_is_tracked():
     before, after = at_time(hist, 6.5), hist[-1]
     for e in (before, after):
         tr = truth_at(cfg, blk, e.t_s, phase=False)
-        check_accuracy(e, tr, omega_tol=0.03)
+        # two slips only partly separate phi and K (see the sweep test): k'phi, omega and A
+        # must be on target, phi and K consistent (coverage below)
+        check_accuracy(e, tr, omega_tol=0.03, soil=False)
+        assert abs(e.values["kphi_prime"][0] / tr["kphi_prime"] - 1) < 0.10
         assert abs(e.values["slip"][0] - blk.slip[np.searchsorted(blk.t_s, e.t_s)]) < 0.01
     assert after.values["omega_rad_s"][0] < 0.7 * before.values["omega_rad_s"][0]
     cov = coverage(cfg, blk, hist, t0=10.0, phase=False)

@@ -132,7 +132,8 @@ class EstimatorParams:
     # slowly varying offsets of (DP, Fz, T) as states: prior std bias_rel * (W, W, W r),
     # random walk q_bias_rel of that per sqrt(s); 0 disables the three states
     bias_rel: float = 0.02
-    q_bias_rel: float = 0.05
+    q_bias_rel: float = 0.2
+    reopen_bias_on_slip_change: bool = False  # True: offsets belong to one slip
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.005
     phi_std_floor_deg: float = 1.0
@@ -681,6 +682,8 @@ class OnlineEstimator:
         elif abs(slip - self._slip_ref) > self.params.slip_change_threshold:
             self._slip_ref = slip
             self._reopen_oscillation(full_wavenumber=True)
+            if self.params.reopen_bias_on_slip_change:
+                self._reopen_bias()
         ukf = self.ukf
         geo = _Geometry(z, slip, self._cfg, self.params.quadrature_nodes)
         try:
