@@ -45,7 +45,7 @@ CACHE_DIR = REPO / "build" / "published_cache"
 #: the fit grid (kappa [-], ell [m], F_c [N]); kappa = 0 switches the fluctuation off
 GRID = {
     "fluctuation_rms_over_gamma_lc": (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
-    "correlation_length_m": (0.002, 0.005, 0.01, 0.02),
+    "correlation_length_m": (0.001, 0.002, 0.005, 0.01, 0.02),
     "coulomb_friction_N": (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
 }
 
