@@ -17,10 +17,15 @@ class CommandError(Exception):
     """An expected, user-facing failure: printed as one line, exit code 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv`` naming a sub-command only that module is imported (fast start)."""
     parser = argparse.ArgumentParser(prog="terra-ros", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
+    names = COMMANDS
+    if argv:
+        wanted = [m for m in COMMANDS if m == argv[0].replace("-", "")]
+        names = wanted or COMMANDS
+    for name in names:
         try:
             mod = importlib.import_module(f"terra_ros.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -37,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     from .core.model import ModelError
     from .core.testbed import SimulationError
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except (CommandError, ConfigError, ModelError, SimulationError, FileNotFoundError) as exc:
