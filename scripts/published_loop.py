@@ -6,7 +6,8 @@ and with the augmented model over the fit grid (terra_ros.core.published.GRID), 
 augmentation, cross-validates it (leave one load out, leave one table out), and writes the
 Markdown report with its figures (docs/published/*.png).  Simulations are cached in
 build/published_cache/ (keyed by a hash of the code and data they depend on), so a re-run
-after an unrelated change is quick; a cold run is ~10 min on two cores.
+after an unrelated change is quick; a cold run is ~15-25 min on two cores
+(about 3500 simulations).
 
     .venv/bin/python scripts/published_loop.py              # report only
     .venv/bin/python scripts/published_loop.py --fit-yaml   # also write terra_ros/data/augmented.yaml
