@@ -287,11 +287,19 @@ def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp
                         ["contact_length_m"]) for pt in smooth]
     rel = [g / s for g, s in zip(gl, sig)]
     v_rim = pts[0].config().run.wheel_speed_rad_s * pts[0].config().wheel.radius_m
+    ka = smooth[0].config().dynamic.ka_prime
+    dg = smooth[0].config().dynamic.dgamma_ratio
     a("| parameter | value | unit | fitted | meaning |")
     a("|---|---|---|---|---|")
     a(f"| kappa = rms(dp) / (gamma l_c) | {best.fluctuation_rms_over_gamma_lc:g} | - | yes | "
       f"RMS of the random pressure: {min(gl) / 1e3:.2f}-{max(gl) / 1e3:.2f} kPa on the smooth "
-      f"wheel, {100 * min(rel):.0f}-{100 * max(rel):.0f} % of the mean contact pressure W/(b l_c) |")
+      f"wheel, {100 * min(rel):.0f}-{100 * max(rel):.0f} % of the mean contact pressure W/(b l_c), "
+      f"{best.fluctuation_rms_over_gamma_lc / (ka * dg / math.sqrt(2)):.1f} times the RMS of the "
+      f"thesis' own ripple A = k'a l_c dgamma (Eq. 4.21). Read instead as a bed-density "
+      f"change through the thesis' k'a = {ka:g} it would be dgamma/gamma = "
+      f"{best.fluctuation_rms_over_gamma_lc / ka:.2f} RMS, more than the ~12 % between the void "
+      f"ratios 0.65 and 0.85 the thesis quotes for loose sand (Section 4.3): one more reason to "
+      f"read it as a shear-zone process, not a property of the prepared bed |")
     a(f"| ell | {best.correlation_length_m * 1e3:g} | mm | yes | Gaussian correlation length "
       f"along the rim path; correlation time ell/(omega_w r) = "
       f"{best.correlation_length_m / v_rim * 1e3:.0f} ms |")
