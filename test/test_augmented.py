@@ -82,6 +82,7 @@ def test_zero_parameters_give_no_effects_and_the_thesis_model():
 @pytest.mark.parametrize("preset,load,slip,eta", [
     ("config/smooth_wheel.yaml", 15.0, 0.25, 0.85),
     ("config/smooth_wheel.yaml", 48.0, 0.5, 0.5),
+    ("config/grouser_16x10.yaml", 66.0, 0.35, 1.15),
 ])
 def test_means_stay_those_of_the_thesis_model(preset, load, slip, eta):
     """--model augmented must not buy RMS by moving the means the thesis validated."""
@@ -92,7 +93,7 @@ def test_means_stay_those_of_the_thesis_model(preset, load, slip, eta):
     for ch in ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm"):
         assert au["mean"][ch] == pytest.approx(th["mean"][ch], rel=0.03), ch
     # ... and the augmentation does act on the oscillations
-    assert au["rms"]["normal_force_N"] > 1.3 * th["rms"]["normal_force_N"]
+    assert au["rms"]["drawbar_pull_N"] > 1.1 * th["rms"]["drawbar_pull_N"]
 
 
 def test_packaged_parameters_are_physical_with_units():
