@@ -192,9 +192,9 @@ def test_slip_and_load_changes_are_tracked_and_bad_parameters_rejected(ros_domai
 
 
 def test_bad_input_is_diagnosed_and_the_estimator_recovers(ros_domain, tmp_path):
-    """Crafted messages from this process into the running estimator (NaN, inf, out of
-    order, a backwards jump) and a silent topic: the node stays up, says what happened on
-    /diagnostics, and the estimates recover."""
+    """Crafted messages from this process into the running estimator (NaN, inf, a stamp
+    out of order), a backwards time jump (the simulator restarting, like a bag) and a silent
+    topic: the node stays up, says what happened on /diagnostics, the estimates recover."""
     with Rig(ros_domain, SMOOTH, rate_factor=RATE, log_dir=tmp_path) as rig:
         m = rig.monitor
         wait_stamp(m, 5.0)
@@ -217,13 +217,17 @@ def test_bad_input_is_diagnosed_and_the_estimator_recovers(ros_domain, tmp_path)
         d = wait_diag(m, lambda d: "out of order" in d["message"], wall, 15, "out of order")
         assert d["level"] == "WARN"
 
-        # time jumping backwards (a bag restarting): reset, diagnosed, then re-converged
+        # time jumping backwards: the simulator restarts, its stamps start again from 0
+        # (what a bag restarting does): reset, diagnosed, then re-converged
+        t_before = m.latest("kphi_prime")[0]
         wall = time.monotonic()
-        m.publish_sample(300_000_077)
-        d = wait_diag(m, lambda d: "time jumped backwards" in d["message"], wall, 15,
+        rig.restart_sim()
+        d = wait_diag(m, lambda d: "time jumped backwards" in d["message"], wall, 40,
                       "time jumped backwards")
         assert int(d["values"]["resets"]) >= 1
-        t_jump = m.latest("kphi_prime")[0]
+        t_jump = m.wait_for(lambda: next((r[0] for r in m.since("kphi_prime", wall)
+                                          if r[0] < t_before - 1.0), None), timeout=20)
+        assert t_jump is not None
         wait_stamp(m, t_jump + 6.0)
         assert_close(m, TRACK, "6 s after the backwards jump")
 

@@ -334,6 +334,12 @@ class Rig:
         for f in self._logs:
             f.close()
 
+    def restart_sim(self, **params) -> None:
+        """Stop the simulator and start a new one (its stamps start again: time jumps back)."""
+        stop_process(self.sim)
+        self.sim_params.update(params)
+        self.sim = start_node("wheel_sim", self.sim_params, self.env, log=self._log("wheel_sim2"))
+
     def alive(self) -> bool:
         return all(p is None or p.poll() is None for p in (self.sim, self.est))
 

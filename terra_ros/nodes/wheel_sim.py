@@ -114,7 +114,8 @@ class WheelSim(Node):
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
 
         self.stamp0_ns = 0 if self.publish_clock else self.get_clock().now().nanoseconds
-        self.n_pub = 0                      # samples published so far
+        self.n_pub = 0                      # samples simulated so far (stamp index)
+        self._started = False
         self.lagged = 0                     # samples skipped because the node fell behind
         self._amp_sum = 0.0
         self._amp_n = 0
@@ -246,23 +247,40 @@ class WheelSim(Node):
         self._wall0 = time.monotonic()
         self._n0 = self.n_pub
 
-    def _tick(self) -> None:
-        if self.failed:
-            return
-        due = int((time.monotonic() - self._wall0) * self.rate * self.rate_factor) - (self.n_pub - self._n0)
-        cap = max(1, int(5 * self.rate * self.rate_factor * self.timer.timer_period_ns * 1e-9))
-        if due > cap:                  # fell behind (e.g. a slow machine): do not burst
-            self.lagged += due - cap
-            self._wall0 += (due - cap) / (self.rate * self.rate_factor)
-            due = cap
-        if due <= 0:
-            return
+    def _advance(self, n: int):
         try:
-            blk = self.tb.advance(due)
+            return self.tb.advance(n)
         except SimulationError as exc:
             self.failed = str(exc)
             self.get_logger().error(f"simulation stopped: {exc}")
             self._publish_truth()
+            return None
+
+    def _tick(self) -> None:
+        if self.failed:
+            return
+        if not self._started:          # pace from the first tick, not from __init__
+            self._started = True
+            if not self.publish_clock:
+                self.stamp0_ns = self.get_clock().now().nanoseconds
+            self._rebase()
+            return
+        due = int((time.monotonic() - self._wall0) * self.rate * self.rate_factor) - (self.n_pub - self._n0)
+        cap = max(1, int(5 * self.rate * self.rate_factor * self.timer.timer_period_ns * 1e-9))
+        if due > cap:                  # fell behind (a starved CPU): do not burst
+            skip = due - cap
+            self.lagged += skip
+            if self.publish_clock:     # we are the clock: simulated time just runs slower
+                self._wall0 += skip / (self.rate * self.rate_factor)
+            else:                      # stamps stay on the wall clock: a gap in the data,
+                if self._advance(skip) is None:     # like a DAQ that dropped samples
+                    return
+                self.n_pub += skip
+            due = cap
+        if due <= 0:
+            return
+        blk = self._advance(due)
+        if blk is None:
             return
         stamps = [self.stamp_ns(self.n_pub + k) for k in range(due)]
         pubs = [(i, pub) for i, (topic, pub) in enumerate(zip(msgs.MEASUREMENT_TOPICS, self.pubs))
