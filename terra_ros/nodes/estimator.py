@@ -322,6 +322,9 @@ class EstimatorNode(Node):
         return level, message, values
 
     def _publish_diagnostics(self) -> None:
+        # the estimate timer runs on the node clock; when a /clock source stops (a bag at its
+        # end) this steady timer still gets the last estimate out
+        self._publish_estimate()
         try:
             level, message, values = self.status()
         except Exception as exc:        # diagnostics must never take the node down
