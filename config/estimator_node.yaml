@@ -10,6 +10,7 @@ estimator:
     event_hold_s: 5.0                  # resets / rejected / unpaired stay reported this long
     max_pending: 3000                  # incomplete stamps kept while pairing (3 s at 1 kHz: DDS resends)
     pair_window_s: 2.0                 # an incomplete stamp this far behind a complete one is dropped
+    early_buffer: 20000                # samples kept until /testbed/config arrives (DDS matches it in any order)
     drain_budget: 2000                 # queued measurement messages taken per executor callback
     qos_depth: 2000                    # history depth of the measurement subscriptions
     diagnostics_name: terra_ros/estimator

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import deque
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -46,6 +47,7 @@ PARAMS = {
     "event_hold_s": (5.0, "how long a reset / unpaired messages stay reported [s]"),
     "max_pending": (3000, "incomplete sample stamps kept while pairing"),
     "pair_window_s": (2.0, "an incomplete stamp this far behind a complete one is dropped [s]"),
+    "early_buffer": (20000, "samples kept while /testbed/config has not arrived yet"),
     "drain_budget": (2000, "queued measurement messages taken per executor callback"),
     "qos_depth": (2000, "history depth of the measurement subscriptions"),
     "diagnostics_name": ("terra_ros/estimator", "DiagnosticStatus.name"),
@@ -83,7 +85,8 @@ class EstimatorNode(Node):
         self.last_rx = [None, None, None, None]   # monotonic time of the last message per topic
         self.n_accepted = 0
         self.n_rejected = 0
-        self.n_before_config = 0
+        self.n_before_config = 0           # samples lost because no config came in time
+        self.early: deque = deque(maxlen=max(1, int(p["early_buffer"])))
         self.rejected_reasons: dict[str, int] = {}
         self.last_reject: tuple[float, str] | None = None
         self.n_resets = 0
@@ -128,7 +131,11 @@ class EstimatorNode(Node):
         if self.est is None:
             self.est = OnlineEstimator(cfg, self.params)
             self.get_logger().info(f"declared config received: W = {cfg.rig.normal_load_N:g} N, "
-                                   f"slip = {cfg.run.slip:g}, grousers = {cfg.wheel.grouser_count}")
+                                   f"slip = {cfg.run.slip:g}, grousers = {cfg.wheel.grouser_count}"
+                                   + (f"; {len(self.early)} earlier samples" if self.early else ""))
+            early, self.early = list(self.early), deque(maxlen=self.early.maxlen)
+            for stamp_ns, parts in early:       # DDS may match the config topic last
+                self._on_sample(stamp_ns, parts)
         else:
             wheel_changed = cfg.wheel != self.est.declared.wheel
             self.est.set_declared(cfg)
@@ -180,7 +187,9 @@ class EstimatorNode(Node):
     def _on_sample(self, stamp_ns: int, parts) -> None:
         est = self.est
         if est is None:
-            self.n_before_config += 1
+            if len(self.early) == self.early.maxlen:
+                self.n_before_config += 1
+            self.early.append((stamp_ns, parts))
             return
         try:
             vals = msgs.sample_values(*parts)
@@ -268,8 +277,8 @@ class EstimatorNode(Node):
             problems.append(("ERROR", self.config_error))
         elif self.est is None:
             problems.append(("ERROR" if self.n_before_config else "WARN",
-                             f"waiting for {msgs.CONFIG_TOPIC}"
-                             + (f" ({self.n_before_config} samples dropped)" if self.n_before_config else "")))
+                             f"waiting for {msgs.CONFIG_TOPIC} ({len(self.early)} samples buffered"
+                             + (f", {self.n_before_config} dropped)" if self.n_before_config else ")")))
         silent = []
         for topic, t in zip(msgs.MEASUREMENT_TOPICS, self.last_rx):
             age = (now - (self.t_start if t is None else t))
