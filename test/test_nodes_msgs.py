@@ -74,7 +74,9 @@ def test_pairer_pairs_by_identical_stamp_in_any_arrival_order():
 
 def test_pairer_is_bounded_and_reports_what_was_missing():
     p = msgs.StampPairer(max_pending=5, stale_ns=1000)
-    for stamp in range(20):                      # the sinkage topic never arrives
+    for slot in range(4):
+        p.add(slot, 0, "m")
+    for stamp in range(1, 21):                   # then the sinkage topic stops
         for slot in (0, 2, 3):
             assert p.add(slot, stamp, "m") is None
     assert len(p.pending) == 5
@@ -82,8 +84,20 @@ def test_pairer_is_bounded_and_reports_what_was_missing():
     assert p.missing[msgs.SINKAGE_TOPIC] == 15 and p.missing[msgs.WRENCH_TOPIC] == 0
 
 
+def test_pairer_counts_partial_stamps_before_the_first_complete_one_apart():
+    p = msgs.StampPairer(max_pending=100, stale_ns=10)
+    for stamp in range(5):                       # the wrench subscription matched first
+        p.add(0, stamp, "early")
+    for stamp in range(5, 30):
+        for slot in range(4):
+            p.add(slot, stamp, "m")
+    assert p.startup_dropped == 5 and p.dropped == 0
+
+
 def test_pairer_drops_stale_and_forgets_the_old_run_on_a_backwards_jump():
     p = msgs.StampPairer(max_pending=100, stale_ns=10)
+    for slot in range(4):
+        p.add(slot, 1, "first")
     p.add(0, 5, "lost")                          # only one part of stamp 5 ever arrives
     for slot in range(4):
         p.add(slot, 100, "x")

@@ -239,8 +239,6 @@ class EstimatorNode(Node):
         if self.est is not None:
             self.est.reset()
             self._seen_resets = self.est.resets
-        self.pairer.clear()
-        self._dropped_seen = self.pairer.dropped
         self._note_reset("reset by service ~/reset")
         response.success = True
         response.message = ("estimator reset to the declared prior" if self.est is not None
@@ -316,7 +314,8 @@ class EstimatorNode(Node):
         order = sorted(problems, key=lambda pr: -_RANK[pr[0]])
         message = "; ".join(r for lv, r in order if lv != "OK" or level == "OK")
         values = {"samples_accepted": self.n_accepted, "samples_rejected": self.n_rejected,
-                  "unpaired_dropped": dropped, "resets": self.n_resets,
+                  "unpaired_dropped": dropped, "unpaired_at_startup": self.pairer.startup_dropped,
+                  "resets": self.n_resets,
                   "estimates_published": self.n_published}
         for topic, n in zip(msgs.MEASUREMENT_TOPICS, self.n_received):
             values["received " + topic] = n

@@ -142,6 +142,8 @@ class StampPairer:
     incomplete stamps are kept; older ones are dropped and counted in ``dropped``
     (with the topics they were missing in ``missing``).  Each topic arrives in order, so
     an incomplete stamp older than ``stale_ns`` behind the newest complete one is dropped too.
+    Incomplete stamps older than the first complete one (the subscriptions of a starting
+    node match one after the other) are counted apart, in ``startup_dropped``.
     """
 
     def __init__(self, max_pending: int = 500, stale_ns: int = 500_000_000, n_slots: int = 4):
@@ -152,14 +154,15 @@ class StampPairer:
         self.dropped = 0
         self.missing = {t: 0 for t in MEASUREMENT_TOPICS[:n_slots]}
         self.last_complete_ns: int | None = None
-
-    def clear(self) -> None:
-        self.dropped += len(self.pending)
-        self.pending.clear()
-        self.last_complete_ns = None
+        self.first_complete_ns: int | None = None
+        self.startup_dropped = 0
 
     def _drop(self, stamp_ns: int) -> None:
         parts = self.pending.pop(stamp_ns)
+        if self.first_complete_ns is None or stamp_ns < self.first_complete_ns:
+            # before the first complete sample: subscriptions matched one after the other
+            self.startup_dropped += 1
+            return
         self.dropped += 1
         for topic, m in zip(MEASUREMENT_TOPICS, parts):
             if m is None:
@@ -180,6 +183,8 @@ class StampPairer:
             for s in [s for s in self.pending if s > stamp_ns]:
                 self._drop(s)
         self.last_complete_ns = stamp_ns
+        if self.first_complete_ns is None:
+            self.first_complete_ns = stamp_ns
         for s in [s for s in self.pending if s < stamp_ns - self.stale_ns]:
             self._drop(s)
         return tuple(parts)
