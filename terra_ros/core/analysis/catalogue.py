@@ -308,7 +308,7 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
     if lowf[ch_l] > 4.0 or abs(tz[ch_t]) > T_SIGNIFICANT or abs(st[ch_s]) > T_SIGNIFICANT:
         ev_l = (f"broadband low-frequency excess in the {ch_l} residual: "
                 f"{lowf[ch_l]:.1f}x the 1-3 Hz level below 0.5 Hz")
-        for sp in (0.5, 1.0, 2.0):
+        for sp in (0.25, 0.5, 1.0, 2.0):
             f = StochasticFamily(data, ev.settle_s, sp, ev.split_s, ev_l)
             f.key = f"stochastic{sp}"
             add(f)

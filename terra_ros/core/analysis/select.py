@@ -9,7 +9,8 @@
    H = sum_ch n_eff ln(MSE_ch) + k ln(n_eff)
    (n_eff: effective independent samples of the filtered data).  The best candidate is kept
    when it lowers H by more than ``DELTA_H``; it is then refitted with whole simulations and
-   the held-out gain is confirmed on that exact prediction.  Up to ``max_effects`` rounds.
+   the held-out gain is confirmed on that exact prediction, which must also cut some
+   channel's held-out RMS by at least ``MIN_GAIN``.  Up to ``max_effects`` rounds.
 """
 from __future__ import annotations
 
@@ -26,6 +27,13 @@ from .fitting import Evaluator, fit_declared
 
 #: decrease of the held-out criterion needed to keep an effect (-2 ln Bayes factor > 10)
 DELTA_H = 10.0
+#: ... and must cut the held-out RMS of at least one channel by this fraction (materiality)
+MIN_GAIN = 0.10
+
+
+def _best_gain(rms_old: dict, rms_new: dict) -> float:
+    """Largest relative reduction of a channel's held-out RMS."""
+    return max(1.0 - rms_new[ch] / rms_old[ch] for ch in CHANNELS if rms_old[ch] > 0)
 
 
 def _lin(pred, cols, deltas):
@@ -93,6 +101,26 @@ def _screen_at(ev, fams, thetas, pred, base_cols, cand, theta_start):
     return th_new + [theta_c], lin
 
 
+def _refine_realisation(ev, fams, thetas, pred, cand):
+    """One more linear step for the knot values of a stochastic candidate from the whole
+    simulation (train knots on the train part, held-out knots on the held-out part)."""
+    cols = cand.make_columns(ev, fams, thetas, pred)
+    use = ~cand.in_test
+    th = [t.copy() for t in thetas]
+    lin = pred
+    for sel, mask in ((use, ev.train), (~use, ev.test)):
+        cs = [c for c, u in zip(cols, sel) if u]
+        if not cs:
+            continue
+        d = _solve_plain(ev, lin, cs, mask)
+        th[-1][sel] = th[-1][sel] + d
+        lin = _lin(lin, cs, [d])
+    p = ev.predict(fams, th)
+    if p is None or ev.weighted_cost(p, ev.used) >= ev.weighted_cost(pred, ev.used):
+        return thetas, pred
+    return th, p
+
+
 def _solve_plain(ev, pred, cols, mask):
     r = ev.stack(ev.residuals(pred), mask)
     J = np.column_stack([ev.stack(c, mask) for c in cols])
@@ -142,7 +170,8 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
                 continue
             k = k_cur + _n_scored_params(cand)
             H = ev.criterion(lin, ev.test, k)
-            cost_tr = ev.weighted_cost(lin, ev.train)
+            # for choosing within a group (step times, knot spacings): train-part BIC
+            cost_tr = ev.criterion(lin, ev.train, k)
             results.append((H, cand, th_try, cost_tr, k, ev.rms(lin, ev.test)))
         # within a group (step times, knot spacings) keep the one best on the *train* part
         best_in_group = {}
@@ -165,6 +194,8 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             th_full = th_try
             if p_full is not None:
                 th_full, p_full = ev.gauss_newton(fams2, th_try, [0], ev.train, iters=1, pred=p_full)
+            if p_full is not None:
+                th_full, p_full = _refine_realisation(ev, fams2, th_full, p_full, cand)
         else:
             free = [0] + [i for i, f in enumerate(fams2) if i > 0 and not f.holdout_refit]
             try:
@@ -175,8 +206,10 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         if p_full is None:
             break
         H_full = ev.criterion(p_full, ev.test, k)
-        if H_full > H_cur - DELTA_H:
-            say(f"  {cand.name} not confirmed by the whole-simulation refit (dH = {H_full - H_cur:.1f})")
+        gain = _best_gain(ev.rms(pred, ev.test), ev.rms(p_full, ev.test))
+        if H_full > H_cur - DELTA_H or gain < MIN_GAIN:
+            say(f"  {cand.name} not confirmed by the whole-simulation refit "
+                f"(dH = {H_full - H_cur:.1f}, best held-out RMS gain {gain:.1%})")
             cands = [c for c in cands if c is not cand]
             continue
         chosen.append({"family": cand, "delta_H": H_full - H_cur})
