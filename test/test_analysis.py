@@ -191,3 +191,15 @@ def test_changing_operating_point_is_refused(capsys, tmp_path):
     rc = cli.main(["analyze", str(tmp_path / "steps"), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "slip changes" in err and "\n" not in err
+
+
+def test_non_finite_samples_are_refused(capsys, tmp_path):
+    from terra_ros.core.config import contract_config_dict
+    cfg = load_config(CONFIG_DIR / "smooth_wheel.yaml").with_overrides(duration_s=2)
+    blk = simulate(cfg)
+    z = blk.sinkage_m.copy()
+    z[500] = np.nan
+    bagio.write_bag(tmp_path / "nan", replace(blk, sinkage_m=z), contract_config_dict(cfg))
+    rc = cli.main(["analyze", str(tmp_path / "nan"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "non-finite" in err and "\n" not in err
