@@ -24,6 +24,7 @@ import time
 from dataclasses import replace
 
 import yaml
+from scipy import signal
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -34,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ..core.config import ConfigError, config_to_dict, contract_config_dict, load_config
-from ..core.testbed import SimulationError, VirtualTestbed, static_sinkage
+from ..core.testbed import SimulationError, VirtualTestbed, butterworth, static_sinkage
 from . import msgs, node_main, resolve_config, usage
 
 # name: (default, description); None defaults come from the preset
@@ -95,6 +96,9 @@ class WheelSim(Node):
         self.preset_path = str(path)
         self.seed = int(p["seed"])
         self.tb = VirtualTestbed(cfg, seed=self.seed)
+        # the first advance() would import scipy.signal's filters lazily (~1 s on a busy
+        # machine) inside the paced loop: load them now
+        signal.lfilter(*butterworth(cfg), [0.0, 0.0], zi=signal.lfilter_zi(*butterworth(cfg)))
         self.rate = cfg.run.sample_rate_Hz
         self.rate_factor = self._check_rate_factor(p["rate_factor"])
         self.publish_clock = bool(p["publish_clock"])
