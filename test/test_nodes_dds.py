@@ -245,4 +245,14 @@ def test_bad_input_is_diagnosed_and_the_estimator_recovers(ros_domain, tmp_path)
         t_back = m.latest("kphi_prime")[0]
         wait_stamp(m, t_back + 5.0)
         assert_close(m, TRACK, "5 s after the topic came back")
+
+        # a malformed /testbed/config: ERROR with the reason, the last good one stays in use
+        wall = time.monotonic()
+        m.publish_config("wheel: {radius_m: 0.1\nrig: [")
+        d = wait_diag(m, lambda d: "bad /testbed/config" in d["message"], wall, 15, "bad /testbed/config")
+        assert d["level"] == "ERROR" and "malformed YAML" in d["message"]
+        (res,) = m.set_parameters("wheel_sim", {"slip": 0.45})     # the simulator re-declares
+        assert res.successful, res.reason
+        wall = time.monotonic()
+        wait_diag(m, lambda d: "bad /testbed/config" not in d["message"], wall, 20, "config accepted")
         assert rig.alive()

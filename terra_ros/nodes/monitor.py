@@ -259,6 +259,12 @@ class Monitor:
         for pub, m in zip(self._pubs, msgs.measurement_msgs(stamp_ns, **vals)):
             pub.publish(m)
 
+    def publish_config(self, text: str) -> None:
+        """Publish a (possibly malformed) /testbed/config document, transient local."""
+        if getattr(self, "_config_pub", None) is None:
+            self._config_pub = self.node.create_publisher(String, msgs.CONFIG_TOPIC, msgs.LATCHED)
+        self._config_pub.publish(String(data=text))
+
     def count_subscribers(self, topic: str) -> int:
         return self.node.count_subscribers(topic)
 
