@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ..core.config import ConfigError, config_from_contract_yaml
+from ..core.config import config_from_contract_yaml
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
 from . import msgs, node_main, resolve_config, usage
 
@@ -122,11 +122,13 @@ class EstimatorNode(Node):
     # -- input ----------------------------------------------------------------------------------
     def _on_config(self, msg: String) -> None:
         try:
-            cfg = config_from_contract_yaml(msg.data)
-        except ConfigError as exc:
+            self._apply_config(msg.data)
+        except Exception as exc:        # whatever a publisher sends, the node stays up
             self.config_error = f"bad {msgs.CONFIG_TOPIC}: {exc}"
             self.get_logger().error(self.config_error)
-            return
+
+    def _apply_config(self, text: str) -> None:
+        cfg = config_from_contract_yaml(text)       # ConfigError names the key
         self.config_error = None
         if self.est is None:
             self.est = OnlineEstimator(cfg, self.params)

@@ -189,12 +189,15 @@ class WheelSim(Node):
         if muted != self.muted:
             self.muted = muted
             changed.append(f"muted = {sorted(muted)}")
-        if slip != self.tb.slip:
-            self.tb.set_slip(slip)
-            changed.append(f"slip = {slip:g}")
-        if load != self.tb.load:
-            self.tb.set_load(load)
-            changed.append(f"load = {load:g} N")
+        try:
+            if slip != self.tb.slip:
+                self.tb.set_slip(slip)
+                changed.append(f"slip = {slip:g}")
+            if load != self.tb.load:
+                self.tb.set_load(load)
+                changed.append(f"load = {load:g} N")
+        except (ValueError, ConfigError, SimulationError) as exc:   # checked above; be safe
+            return SetParametersResult(successful=False, reason=str(exc))
         if rate_factor != self.rate_factor:
             self.rate_factor = rate_factor
             self._rebase()
