@@ -9,7 +9,6 @@ on Ctrl-C.
 """
 from __future__ import annotations
 
-import math
 import os
 import random
 import subprocess

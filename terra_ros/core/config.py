@@ -224,16 +224,22 @@ def config_from_dict(data: Mapping[str, Any], name: str = "unnamed") -> TestbedC
     return cfg
 
 
-def load_config(path: str | Path) -> TestbedConfig:
-    """Load a preset YAML file; raises :class:`ConfigError` with a one-line reason."""
+def read_yaml_file(path: str | Path, what: str = "config file") -> Any:
+    """Parse a YAML file; a missing file or malformed YAML is a one-line :class:`ConfigError`."""
     p = Path(path)
     if not p.is_file():
-        raise ConfigError(f"config file not found: {p}")
+        raise ConfigError(f"{what} not found: {p}")
     try:
-        data = yaml.safe_load(p.read_text())
+        return yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "syntax error"
         raise ConfigError(f"{p}: malformed YAML ({first})") from None
+
+
+def load_config(path: str | Path) -> TestbedConfig:
+    """Load a preset YAML file; raises :class:`ConfigError` with a one-line reason."""
+    p = Path(path)
+    data = read_yaml_file(p)
     if data is None:
         raise ConfigError(f"{p}: empty configuration")
     return config_from_dict(data, name=p.stem)

@@ -68,12 +68,11 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
-import yaml
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy import signal
 
 from . import model
-from .config import ConfigError, TestbedConfig, _coerce_value
+from .config import ConfigError, TestbedConfig, _coerce_value, read_yaml_file
 
 #: units of the published estimates (every value has a 1-sigma std in the same unit)
 ESTIMATE_UNITS = {
@@ -185,15 +184,7 @@ class EstimatorParams:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "EstimatorParams":
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"estimator parameter file not found: {p}")
-        try:
-            data = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as exc:
-            first = str(exc).splitlines()[0] if str(exc) else "syntax error"
-            raise ConfigError(f"{p}: malformed YAML ({first})") from None
-        return cls.from_dict(data)
+        return cls.from_dict(read_yaml_file(path, "estimator parameter file"))
 
     def validate(self) -> None:
         for f in fields(self):

@@ -336,7 +336,11 @@ class VirtualTestbed:
                 fric.append(e.guide_friction)
         has_fx = bool(self.effects)
         scale_l, extra_l, zoff_l = scale.tolist(), extra.tolist(), zoff.tolist()
-        fric_fn = fric[0] if fric else None
+        if len(fric) > 1:          # several guide-friction laws act together
+            def fric_fn(v_, f_, _laws=tuple(fric)):
+                return sum(law(v_, f_) for law in _laws)
+        else:
+            fric_fn = fric[0] if fric else None
         clip = tb.clip
         if clip:
             # the clipping table must cover the largest negative pressure of this block
