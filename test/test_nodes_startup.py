@@ -19,6 +19,7 @@ def _run(node, params, env):
     ("wheel_sim", ["slip:=1.5"], "wheel_sim: error: run.slip must be in [0, 1) (got 1.5)"),
     ("wheel_sim", ["load_N:=-3.0"], "wheel_sim: error: rig.normal_load_N must be > 0 (got -3.0)"),
     ("wheel_sim", ["mute:=/wheel/sinkag"], "wheel_sim: error: mute: unknown topic(s) /wheel/sinkag"),
+    ("wheel_sim", ["model:=bogus"], "wheel_sim: error: model must be 'thesis' or 'augmented'"),
     ("estimator", ["publish_rate_Hz:=0.0"], "estimator: error: publish_rate_Hz must be > 0"),
     ("estimator", ["estimator_params:={bad}"], "estimator: error: {bad}: malformed YAML"),
 ])

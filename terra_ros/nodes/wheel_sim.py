@@ -46,6 +46,7 @@ PARAMS = {
     "eta": (None, "rear sinkage ratio eta (default: preset)"),
     "sensor_noise": (None, "sensor model: white noise + 5 Hz Butterworth (default: preset)"),
     "seed": (0, "seed of the sensor noise"),
+    "model": ("thesis", "'thesis' or 'augmented' (adds the effect found in the published data)"),
     "sample_rate_Hz": (None, "sample rate [Hz] (default: preset, 1 kHz)"),
     "rate_factor": (1.0, "simulated seconds per wall-clock second"),
     "publish_clock": (False, "publish /clock (stamps from 0): consumers use use_sim_time"),
@@ -95,7 +96,13 @@ class WheelSim(Node):
                       run=replace(cfg.run, sample_rate_Hz=as_float(p["sample_rate_Hz"], "sample_rate_Hz")))
         self.preset_path = str(path)
         self.seed = int(p["seed"])
-        self.tb = VirtualTestbed(cfg, seed=self.seed)
+        if p["model"] not in ("thesis", "augmented"):
+            raise ConfigError(f"model must be 'thesis' or 'augmented' (got {p['model']!r})")
+        effects = ()
+        if p["model"] == "augmented":
+            from ..core.augmented import augmented_effects
+            effects = augmented_effects(cfg)
+        self.tb = VirtualTestbed(cfg, seed=self.seed, effects=effects)
         # the first advance() would import scipy.signal's filters lazily (~1 s on a busy
         # machine) inside the paced loop: load them now
         signal.lfilter(*butterworth(cfg), [0.0, 0.0], zi=signal.lfilter_zi(*butterworth(cfg)))
