@@ -1,5 +1,6 @@
 # Smooth rigid wheel on dry sand: thesis Tables 4.1 (testbed) and 4.2 (model).
-# eta is the 15 N value; other loads use ERRATA item 8 (see terra_ros/core/presets.py).
+# eta is the 15 N value; for other loads pass the run's eta (ERRATA item 8: 48 N 0.5, 0.85 at slip 0.95;
+# 64 N 0.6), e.g. `terra-ros sim --load 48 --eta 0.5` (scripts/reproduce_tables.py does this per run).
 name: smooth_wheel
 wheel: {radius_m: 0.1, width_m: 0.075, grousers: {count: 0, height_m: 0.0}}
 soil: {phi_deg: 28.0, K_m: 0.036, kphi_prime: 80.0, n: 1.0, gamma_N_per_m3: 13734.0, c_Pa: 0.0, kc_prime: 0.0}

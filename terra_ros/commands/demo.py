@@ -147,6 +147,9 @@ def verdict(m, truth) -> tuple[bool, list[str]]:
 
 # -- run -------------------------------------------------------------------------------------------
 def run(args) -> int:
+    # the demo never talks DDS beyond this machine, in this process and its children
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_STATIC_PEERS", None)
     from ..cli import CommandError
     from ..core.config import load_config
     from ..nodes import resolve_config

@@ -64,15 +64,15 @@ def run(args) -> int:
     res = P.evaluate(pts, [None, params], cache, filtered=not args.raw, workers=args.workers)
     pk = P.params_key(params)
     print(f"{'cell':<10}{'ch':>8}{'measured':>11}{'thesis col':>11}{'thesis':>10}"
-          f"{'augmented':>11}{'ln(m/meas) before':>19}{'after':>8}")
+          f"{'augmented':>11}{'ln(meas/m) before':>19}{'after':>8}")
     for pt in pts:
         for ch in P.RMS_CHANNELS:
             f, u = _UNIT[ch]
             b = res[(pt.key, "thesis")]["rms"][ch]
             a = res[(pt.key, pk)]["rms"][ch]
             print(f"{pt.key:<10}{_LABEL[ch]:>8}{pt.meas(ch) * f:11.3f}{pt.thesis(ch) * f:11.3f}"
-                  f"{b * f:10.3f}{a * f:11.3f}{P.log_ratio(b, pt.meas(ch)):19.2f}"
-                  f"{P.log_ratio(a, pt.meas(ch)):8.2f}  {u}")
+                  f"{b * f:10.3f}{a * f:11.3f}{-P.log_ratio(b, pt.meas(ch)):19.2f}"
+                  f"{-P.log_ratio(a, pt.meas(ch)):8.2f}  {u}")
     print(f"mean |ln(model/measured)|: thesis {P.score(pts, res, 'thesis'):.3f}, "
           f"augmented {P.score(pts, res, pk):.3f}  "
           f"({'raw' if args.raw else '5 Hz filtered'} RMS, window 10-20 s of 20 s)")
@@ -160,8 +160,9 @@ def build_report(cache: P.SimCache, workers: int = 2, write_yaml: bool = False,
     if write_yaml:
         write_params_yaml(best_all, s_all, P.score(pts, res, "thesis"), len(pts))
     text = _render(pts, res, raw, best_all, s_all, cv, alt_rows, seed_scores, ro, means, cache.fp)
-    FIG_DIR.mkdir(parents=True, exist_ok=True)
-    _plots(pts, res, best_all, cv)
+    fig_dir = out.parent / "published"      # the report links published/*.png beside it
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    _plots(pts, res, best_all, cv, fig_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     return text
@@ -544,7 +545,7 @@ def _table21() -> str:
     return "\n".join(L)
 
 
-def _plots(pts, res, best, cv) -> None:
+def _plots(pts, res, best, cv, fig_dir: Path = FIG_DIR) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -576,7 +577,7 @@ def _plots(pts, res, best, cv) -> None:
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.suptitle("Residual of the published RMS cells: thesis model (open) and augmented (filled)")
     fig.tight_layout()
-    fig.savefig(FIG_DIR / "residuals.png", dpi=72)
+    fig.savefig(fig_dir / "residuals.png", dpi=72)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
@@ -593,5 +594,5 @@ def _plots(pts, res, best, cv) -> None:
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(FIG_DIR / "cross_validation.png", dpi=72)
+    fig.savefig(fig_dir / "cross_validation.png", dpi=72)
     plt.close(fig)

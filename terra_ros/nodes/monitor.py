@@ -132,6 +132,8 @@ class Monitor:
                  use_sim_time: bool = False, name: str = "terra_monitor"):
         if domain_id is None:
             domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+        # a monitoring tool for demos, tests and benchmarks: loopback discovery only
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(domain_id))
         overrides = [Parameter("use_sim_time", value=True)] if use_sim_time else []

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import queue
+import os
 import sys
 import threading
 import time
@@ -231,6 +232,8 @@ def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = Fal
 
     bagio.bag_topics(path)                 # validate the path before starting DDS
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    # testbed data stays on this machine unless the user chose a discovery range explicitly
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
