@@ -17,6 +17,22 @@ class CommandError(Exception):
     """An expected, user-facing failure: printed as one line, exit code 2."""
 
 
+def check_output_file(path, option: str, force: bool = False) -> None:
+    """Refuse an output file that would replace existing data (unless ``force``) or that
+    cannot be created; checked before any work is done."""
+    from pathlib import Path
+
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise CommandError(f"{option} {path}: is a directory, expected a file name")
+    if p.exists() and not force:
+        raise CommandError(f"{option} {path} exists already (not overwriting; use --force)")
+    parent = p.resolve().parent
+    if not parent.is_dir():
+        why = "is not a directory" if parent.exists() else "does not exist"
+        raise CommandError(f"{option} {path}: directory {parent} {why}")
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` naming a sub-command only that module is imported (fast start)."""
     parser = argparse.ArgumentParser(prog="terra-ros", description=__doc__.splitlines()[0])
@@ -46,7 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except (CommandError, ConfigError, ModelError, SimulationError, FileNotFoundError) as exc:
+    except BrokenPipeError:             # `terra-ros ... | head`: the reader left, say nothing
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except (CommandError, ConfigError, ModelError, SimulationError, OSError) as exc:
         print(f"terra-ros: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -55,4 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m terra_ros.cli`: run the imported module's main, so that the commands'
+    # `from ..cli import CommandError` is the class caught there (not a __main__ copy)
+    from terra_ros.cli import main as _main
+    sys.exit(_main())

@@ -46,6 +46,12 @@ def run(args) -> int:
         raise CommandError(f"--settle must be >= 0 (got {args.settle:g})")
     if args.max_effects < 0:
         raise CommandError(f"--max-effects must be >= 0 (got {args.max_effects})")
+    if args.report:
+        rep = Path(args.report)
+        while not rep.exists() and rep.parent != rep:
+            rep = rep.parent
+        if not rep.is_dir():
+            raise CommandError(f"--report {args.report}: {rep} is not a directory")
     t0 = time.perf_counter()
 
     def say(msg):
@@ -74,7 +80,10 @@ def run(args) -> int:
         res["declared_model"]["analysed_as"] = args.declared_model
         if args.report:
             out = Path(args.report) if len(args.bags) == 1 else Path(args.report) / Path(path).name
-            md = write_report(res, out, command)
+            try:
+                md = write_report(res, out, command)
+            except OSError as exc:
+                raise CommandError(f"--report {out}: {exc}") from None
             say(f"report: {md}")
         say(f"{path}: {res['conclusion']}")
         results.append(to_json(res))

@@ -15,6 +15,13 @@ def add_parser(sub):
     return p
 
 
+def _finite_mean(a) -> float | None:
+    """Mean of the finite values (the non-finite ones are counted in the diagnostics)."""
+    a = np.asarray(a, float)
+    ok = np.isfinite(a)
+    return float(np.mean(a[ok])) if ok.any() else None
+
+
 def run(args) -> int:
     data = bagio.read_bag(args.bag, sim=True)
     topics = bagio.bag_topics(args.bag)
@@ -30,12 +37,14 @@ def run(args) -> int:
         "declared": {"wheel_grousers": cfg.wheel.grouser_count, "normal_load_N": cfg.rig.normal_load_N,
                      "slip": cfg.run.slip, "eta": cfg.contact.eta,
                      "filtered": bool(cfg.sensor.enabled and cfg.sensor.filter_enabled)},
-        "means": {f: float(np.nanmean(getattr(data, f))) for f in bagio.MEASUREMENT_FIELDS},
+        "means": {f: _finite_mean(getattr(data, f)) for f in bagio.MEASUREMENT_FIELDS},
         "has_truth": data.truth is not None,
         "diagnostics": data.diagnostics,
     }
-    if args.json:
-        print(json.dumps(info))
+    if args.json:    # strict JSON: an undefined number (one sample's rate) is null
+        rate = info["sample_rate_Hz"]
+        info["sample_rate_Hz"] = rate if np.isfinite(rate) else None
+        print(json.dumps(info, allow_nan=False))
         return 0
     print(f"{info['path']}: {info['samples']} samples, {info['duration_s']:.3f} s at "
           f"{info['sample_rate_Hz']:.1f} Hz, {info['size_bytes'] / 1e6:.2f} MB")
@@ -44,7 +53,8 @@ def run(args) -> int:
     d = info["declared"]
     print(f"declared: grousers {d['wheel_grousers']}, W = {d['normal_load_N']:g} N, slip = {d['slip']:g}, "
           f"eta = {d['eta']:g}, filtered = {d['filtered']}")
-    print("means: " + ", ".join(f"{k} {v:.5g}" for k, v in info["means"].items()))
+    print("means: " + ", ".join(f"{k} {'n/a' if v is None else format(v, '.5g')}"
+                                for k, v in info["means"].items()))
     for line in data.diagnostics:
         print(f"diagnostic: {line}")
     return 0

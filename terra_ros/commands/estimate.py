@@ -27,6 +27,7 @@ def add_parser(sub):
     p.add_argument("--csv", metavar="FILE", help="write the estimate history (10 Hz) as CSV")
     p.add_argument("--plot", metavar="PNG", help="draw the estimates with +-2 sigma bands")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--force", action="store_true", help="replace existing --csv/--plot files")
     return p
 
 
@@ -51,13 +52,20 @@ class _Progress:
 
 
 def run(args) -> int:
-    from ..cli import CommandError
+    from ..cli import CommandError, check_output_file
     from ..core.bagio import read_bag
 
+    for option, path in (("--csv", args.csv), ("--plot", args.plot)):
+        if path:
+            check_output_file(path, option, args.force)
     params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
     bag = read_bag(args.bag)
     if len(bag) < 2:
         raise CommandError(f"{args.bag}: the bag holds {len(bag)} samples, nothing to estimate")
+    block_n = max(1, int(round(bag.config.run.sample_rate_Hz / params.update_rate_Hz)))
+    if len(bag) < block_n:
+        raise CommandError(f"{args.bag}: {len(bag)} samples are fewer than one filter update "
+                           f"({block_n} samples at update_rate_Hz {params.update_rate_Hz:g})")
     t0 = time.perf_counter()
     final, history = estimate_arrays(bag.config, bag, params, progress=_Progress(not args.no_progress))
     wall = time.perf_counter() - t0
@@ -70,11 +78,14 @@ def run(args) -> int:
                              "unit": ESTIMATE_UNITS[n]} for n in NAMES if n in final.values},
            "duration_s": duration, "realtime_factor": rtf, "samples": len(bag),
            "held": list(final.held), "t_s": final.t_s}
-    if args.csv:
-        write_csv(history, args.csv)
-    if args.plot:
-        plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag),
-                     t0=float(bag.t_s[0]))
+    try:
+        if args.csv:
+            write_csv(history, args.csv)
+        if args.plot:
+            plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag),
+                         t0=float(bag.t_s[0]))
+    except (OSError, ValueError) as exc:
+        raise CommandError(f"cannot write the output: {exc}") from None
     if args.json:
         print(json.dumps(out))
     else:

@@ -5,7 +5,6 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
 from ..core.config import load_config
 from ..core.testbed import CHANNELS, VirtualTestbed, summarize
@@ -27,6 +26,7 @@ def add_parser(sub):
                         "in the published data (see README, 'Closing the loop on published data')")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="draw the four time series to a PNG file")
+    p.add_argument("--force", action="store_true", help="replace an existing --plot file")
     p.error = _one_line_error
     return p
 
@@ -42,7 +42,7 @@ MAX_SAMPLES = 50_000_000
 
 
 def _check_args(args, cfg) -> None:
-    from ..cli import CommandError
+    from ..cli import CommandError, check_output_file
 
     n = cfg.run.duration_s * cfg.run.sample_rate_Hz
     if n > MAX_SAMPLES:
@@ -57,9 +57,7 @@ def _check_args(args, cfg) -> None:
         if (t1 - t0) * cfg.run.sample_rate_Hz < 2:
             raise CommandError(f"--window {t0:g} {t1:g} holds fewer than two samples")
     if args.plot:
-        parent = Path(args.plot).expanduser().resolve().parent
-        if not parent.is_dir():
-            raise CommandError(f"--plot {args.plot}: directory {parent} does not exist")
+        check_output_file(args.plot, "--plot", args.force)
 
 
 def build_testbed(args):

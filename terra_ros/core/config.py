@@ -173,18 +173,17 @@ def _coerce_value(key: str, default: Any, value: Any) -> Any:
             raise ConfigError(f"{key}: expected true/false, got {value!r}")
         return value
     if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or (isinstance(value, float) and not math.isfinite(value)) or int(value) != value):
             raise ConfigError(f"{key}: expected an integer, got {value!r}")
         return int(value)
     if isinstance(default, float):
         if isinstance(value, bool):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not isinstance(value, (int, float)):
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{key}: expected a number, got {value!r}") from None
-        return float(value)
+        try:
+            return float(value)
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(f"{key}: expected a number, got {value!r}") from None
     if isinstance(default, str):
         if not isinstance(value, str):
             raise ConfigError(f"{key}: expected a string, got {value!r}")
@@ -313,7 +312,7 @@ def config_from_contract_yaml(text: str) -> TestbedConfig:
     sensor = data.get("sensor")
     if isinstance(sensor, Mapping) and "filtered" in sensor:
         sensor = dict(sensor)
-        filtered = bool(sensor.pop("filtered"))
+        filtered = _coerce_value("/testbed/config: sensor.filtered", False, sensor.pop("filtered"))
         sensor.setdefault("enabled", filtered)
         sensor.setdefault("filter_enabled", filtered)
         data["sensor"] = sensor
@@ -381,6 +380,34 @@ def validate(cfg: TestbedConfig) -> None:
     _require(r.duration_s > 0, "run.duration_s", "must be > 0", r.duration_s)
     for key in ("sinkage_noise_m", "drawbar_pull_noise_N", "normal_force_noise_N", "torque_noise_Nm"):
         _require(getattr(sn, key) >= 0, f"sensor.{key}", "must be >= 0", getattr(sn, key))
-    _require(sn.filter_order >= 1, "sensor.filter_order", "must be >= 1", sn.filter_order)
+    _require(1 <= sn.filter_order <= MAX_FILTER_ORDER, "sensor.filter_order",
+             f"must be in [1, {MAX_FILTER_ORDER}]", sn.filter_order)
     _require(0 < sn.filter_cutoff_Hz < r.sample_rate_Hz / 2, "sensor.filter_cutoff_Hz",
              "must be between 0 and the Nyquist frequency", sn.filter_cutoff_Hz)
+    if sn.enabled and sn.filter_enabled:
+        _require(_butterworth_usable(sn.filter_order, sn.filter_cutoff_Hz, r.sample_rate_Hz),
+                 "sensor.filter_order",
+                 f"is too high for a {sn.filter_cutoff_Hz:g} Hz cut-off at {r.sample_rate_Hz:g} Hz "
+                 "(the transfer-function Butterworth loses its poles to rounding: NaN or "
+                 "wrong output)", sn.filter_order)
+
+
+#: beyond this a transfer-function (b, a) Butterworth is never usable
+MAX_FILTER_ORDER = 20
+
+
+def _butterworth_usable(order: int, cutoff_Hz: float, fs_Hz: float) -> bool:
+    """Whether the (b, a) Butterworth that scipy's ``butter`` designs (Eq. 2.4) keeps its
+    poles inside the unit circle and its unit DC gain once expanded to a polynomial.
+
+    The poles are the bilinear transform of the pre-warped analog ones; expanding them with
+    ``np.poly`` is what ``butter`` does, so the rounding is the same.
+    """
+    import numpy as np
+    k = np.arange(order)
+    wc = 2.0 * fs_Hz * math.tan(math.pi * cutoff_Hz / fs_Hz)           # pre-warped [rad/s]
+    s = wc * np.exp(1j * math.pi * (2 * k + order + 1) / (2 * order))  # analog poles
+    z = (1 + s / (2 * fs_Hz)) / (1 - s / (2 * fs_Hz))
+    a = np.real(np.poly(z))
+    gain = np.sum(a) / np.real(np.prod(1 - z))        # 1 when the coefficients kept the poles
+    return bool(np.max(np.abs(np.roots(a))) < 1.0 and abs(gain - 1.0) < 1e-4)

@@ -191,6 +191,8 @@ class EstimatorParams:
             v = getattr(self, f.name)
             if isinstance(v, float) and not math.isfinite(v):
                 raise ConfigError(f"estimator.{f.name} must be finite (got {v!r})")
+            if isinstance(v, float) and abs(v) > 1e100:      # its square would overflow
+                raise ConfigError(f"estimator.{f.name} is out of range (got {v!r})")
         positive = ("update_rate_Hz", "kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std",
                     "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
@@ -209,8 +211,10 @@ class EstimatorParams:
         for key in ("drawbar_pull_floor_N", "normal_force_floor_N", "torque_floor_Nm"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
-        if not 0 < self.alpha <= 1:
-            raise ConfigError(f"estimator.alpha must be in (0, 1] (got {self.alpha!r})")
+        if not 1e-4 <= self.alpha <= 1:
+            raise ConfigError(f"estimator.alpha must be in [1e-4, 1] (got {self.alpha!r})")
+        if not self.kappa > -DIM_X:      # Van der Merwe weights divide by alpha^2 (n + kappa)
+            raise ConfigError(f"estimator.kappa must be > -{DIM_X} (got {self.kappa!r})")
         if not 0 <= self.grouser_shape_harmonics <= 16:
             raise ConfigError(f"estimator.grouser_shape_harmonics must be in [0, 16] "
                               f"(got {self.grouser_shape_harmonics!r})")
@@ -694,8 +698,10 @@ class OnlineEstimator:
             self._gated += gated
             if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
+            if max(ukf.x[I_KPHI], ukf.x[I_K]) > 700.0:      # exp() of the log states overflows
+                raise np.linalg.LinAlgError("ln k'phi or ln K diverged")
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
-        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError, ArithmeticError) as exc:
             self.resets += 1
             keep = self.rejected
             self.reset()

@@ -86,7 +86,11 @@ def static_sinkage(cfg: TestbedConfig, slip: float | None = None, load_N: float 
     if f(z_lo) >= 0:
         raise SimulationError(f"a load of {W:g} N sinks the wheel less than {z_lo:g} m: "
                               "below the model's resolution, raise the load")
-    return float(optimize.brentq(f, z_lo, zmax, xtol=1e-12))
+    try:
+        return float(optimize.brentq(f, z_lo, zmax, xtol=1e-12))
+    except (RuntimeError, ValueError) as exc:       # no convergence / NaN forces
+        raise SimulationError(f"no static sinkage found for W = {W:g} N "
+                              f"in (0, {zmax:.4g}) m ({exc})") from None
 
 
 class _Tables:

@@ -77,6 +77,13 @@ class RunData:
             raise AnalysisError(f"{self.source}: sampling is not uniform (gaps in the data)")
         if np.median(self.wheel_speed_rad_s) <= 0:
             raise AnalysisError(f"{self.source}: the wheel does not turn (omega_w <= 0)")
+        # the model's domain 0 < eta z < r (as the estimator): sinkage in mm, or of another wheel
+        zmax = 0.999 * self.declared.wheel.radius_m / max(self.declared.contact.eta, 1.0)
+        z_med = float(np.median(self.channels["sinkage_m"]))
+        if not 0.0 < z_med < zmax:
+            raise AnalysisError(f"{self.source}: median sinkage {z_med:.4g} m is outside the "
+                                f"model's domain (0, {zmax:.4g}) m of the declared wheel "
+                                "(units: metres, + down)")
         # one operating point per analysis: the slip (Eq. 3.17) must not change
         wr = self.wheel_speed_rad_s * self.declared.wheel.radius_m
         inst = (wr - self.carriage_speed_m_s) / np.where(wr > 0, wr, np.nan)

@@ -1,0 +1,203 @@
+"""Bad input found in review: each case once crashed with a traceback or gave silent garbage.
+
+Real files (presets, bags written by bagio), real `terra-ros` subprocesses.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from terra_ros.core import bagio
+from terra_ros.core.config import ConfigError, config_from_contract_yaml, contract_config_dict, load_config
+from terra_ros.core.estimator import EstimatorParams, OnlineEstimator, Sample
+from terra_ros.core.testbed import SimulationError, VirtualTestbed, simulate
+
+REPO = Path(__file__).resolve().parents[1]
+SMOOTH = REPO / "config" / "smooth_wheel.yaml"
+CLI = [str(Path(sys.executable).with_name("terra-ros"))]   # the installed entry point
+
+
+def cli(*argv, timeout=120):
+    return subprocess.run(CLI + [str(a) for a in argv], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+
+
+def assert_one_line_error(r, needle):
+    assert r.returncode != 0, r.stdout
+    assert "Traceback" not in r.stderr, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("terra-ros"), r.stderr
+    assert needle in lines[0], lines[0]
+
+
+def preset_with(tmp_path, section, key, value, name="bad.yaml"):
+    doc = yaml.safe_load(SMOOTH.read_text())
+    doc[section] = dict(doc[section], **{key: value})
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.fixture(scope="module")
+def block():
+    return simulate(load_config(SMOOTH), duration_s=1.0, seed=1)
+
+
+def write(tmp_path, name, block, declared):
+    return bagio.write_bag(tmp_path / name, block, declared)
+
+
+# -- YAML presets ------------------------------------------------------------------------------
+@pytest.mark.parametrize("key,value", [
+    ("wheel.grousers.count", float("nan")), ("wheel.grousers.count", float("inf")),
+    ("sensor.filter_order", float("-inf")), ("soil.K_m", 10 ** 400)])
+def test_non_finite_or_huge_number_is_a_config_error(tmp_path, key, value):
+    doc = yaml.safe_load(SMOOTH.read_text())
+    *path, last = key.split(".")
+    d = doc
+    for k in path:
+        d = d[k]
+    d[last] = value
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError, match=last):
+        load_config(p)
+    params = tmp_path / "est.yaml"
+    params.write_text(yaml.safe_dump({"estimator": {"quadrature_nodes": value}}))
+    with pytest.raises(ConfigError, match="quadrature_nodes"):
+        EstimatorParams.from_yaml(params)
+
+
+@pytest.mark.parametrize("order", [8, 30, 1000])
+def test_unusable_filter_order_is_refused_not_nan(tmp_path, order):
+    """A high-order (b, a) Butterworth at 5 Hz / 1 kHz turned every sample into NaN."""
+    doc = yaml.safe_load(SMOOTH.read_text())
+    doc["sensor"].update(enabled=True, filter_order=order)
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError, match="sensor.filter_order"):
+        load_config(p)
+    r = cli("sim", "--config", p, "--duration", 1, "--json")
+    assert_one_line_error(r, "sensor.filter_order")
+
+
+def test_usable_filter_orders_still_filter(tmp_path):
+    doc = yaml.safe_load(SMOOTH.read_text())
+    doc["sensor"].update(enabled=True, filter_order=4)
+    p = tmp_path / "ok.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    cfg = load_config(p)
+    blk = simulate(cfg, duration_s=0.5, seed=1)
+    assert np.all(np.isfinite(blk.normal_force_N))
+
+
+def test_no_static_sinkage_is_a_simulation_error(tmp_path):
+    """A huge wheel made brentq raise RuntimeError (a traceback from `sim`)."""
+    p = preset_with(tmp_path, "wheel", "radius_m", 1e30)
+    with pytest.raises(SimulationError):
+        VirtualTestbed(load_config(p))
+    assert_one_line_error(cli("sim", "--config", p, "--duration", 1), "static sinkage")
+
+
+# -- /testbed/config inside a bag ---------------------------------------------------------------
+def test_declared_filtered_must_be_a_boolean(block, tmp_path):
+    """`filtered: "no"` used to read as True (bool of a non-empty string)."""
+    cfg = load_config(SMOOTH)
+    doc = contract_config_dict(cfg)
+    doc["sensor"]["filtered"] = "no"
+    with pytest.raises(ConfigError, match="sensor.filtered"):
+        config_from_contract_yaml(yaml.safe_dump(doc))
+    path = write(tmp_path, "filtered_str", block, doc)
+    assert_one_line_error(cli("bag-info", path), "sensor.filtered")
+
+
+def test_declared_nan_grouser_count_in_a_bag(block, tmp_path):
+    doc = contract_config_dict(load_config(SMOOTH))
+    doc["wheel"]["grousers"]["count"] = float("nan")
+    path = write(tmp_path, "count_nan", block, doc)
+    for cmd in ("bag-info", "estimate"):
+        assert_one_line_error(cli(cmd, path), "wheel.grousers.count")
+
+
+# -- bags ------------------------------------------------------------------------------------------
+def test_bag_info_json_is_strict_with_non_finite_data(block, tmp_path):
+    """bag-info --json printed NaN (not JSON) for an all-NaN channel and a 1-sample bag."""
+    doc = contract_config_dict(load_config(SMOOTH))
+    nan_bag = write(tmp_path, "nan_sinkage", replace(block, sinkage_m=np.full(len(block), np.nan)), doc)
+    one = write(tmp_path, "one", block.slice(slice(0, 1)), doc)
+    for path in (nan_bag, one):
+        r = cli("bag-info", path, "--json")
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        info = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+        assert all(v is None or math.isfinite(v) for v in info["means"].values())
+    assert json.loads(cli("bag-info", nan_bag, "--json").stdout)["means"]["sinkage_m"] is None
+    assert json.loads(cli("bag-info", one, "--json").stdout)["sample_rate_Hz"] is None
+
+
+def test_analyze_refuses_sinkage_in_the_wrong_unit(tmp_path):
+    """Sinkage in mm (6 m for a 0.1 m wheel) was analysed: 'no significant effect'."""
+    cfg = load_config(SMOOTH)
+    blk = simulate(cfg, duration_s=3.0, seed=1)
+    path = write(tmp_path, "mm", replace(blk, sinkage_m=blk.sinkage_m * 1e3),
+                 contract_config_dict(cfg))
+    assert_one_line_error(cli("analyze", path, "--quiet"), "sinkage")
+
+
+def test_estimate_on_fewer_samples_than_one_update(block, tmp_path):
+    path = write(tmp_path, "ten", block.slice(slice(0, 10)), contract_config_dict(load_config(SMOOTH)))
+    assert_one_line_error(cli("estimate", path), "fewer than one filter update")
+
+
+# -- estimator parameters ----------------------------------------------------------------------
+@pytest.mark.parametrize("key,value", [("q_K_rel", 1e300), ("kphi_prior_rel_std", 1e300),
+                                       ("alpha", 1e-300), ("kappa", -9.0)])
+def test_estimator_parameters_that_overflow_are_refused(tmp_path, key, value):
+    p = tmp_path / "est.yaml"
+    p.write_text(yaml.safe_dump({"estimator": {key: value}}))
+    with pytest.raises(ConfigError, match=key):
+        EstimatorParams.from_yaml(p)
+
+
+def test_diverging_state_resets_instead_of_raising():
+    """A huge random walk on ln K drove the state beyond exp()'s range: OverflowError in
+    estimate() (a crash of the running node's timer)."""
+    cfg = load_config(SMOOTH)
+    blk = simulate(cfg, duration_s=2.0, seed=1)
+    est = OnlineEstimator(cfg, EstimatorParams(q_K_rel=1e10))
+    for k in range(len(blk)):
+        est.update(Sample(*(float(getattr(blk, f)[k]) for f in Sample._fields)))
+        est.estimate()          # never raises
+    assert est.resets > 0 and "numerical failure" in (est.filter_error or "")
+
+
+# -- output files ---------------------------------------------------------------------------------
+def test_outputs_never_overwrite_without_force(tmp_path):
+    cfg = load_config(SMOOTH)
+    bag = write(tmp_path, "bag", simulate(cfg, duration_s=1.0, seed=1), contract_config_dict(cfg))
+    keep = tmp_path / "mine.txt"
+    keep.write_text("user data\n")
+    for argv, opt in ((("estimate", bag, "--csv", keep), "--csv"),
+                      (("estimate", bag, "--plot", keep), "--plot"),
+                      (("sim", "--config", SMOOTH, "--duration", 1, "--plot", keep), "--plot")):
+        assert_one_line_error(cli(*argv), f"{opt} {keep} exists already")
+    assert keep.read_text() == "user data\n"
+    # a directory or a path through a file: one line, before any work
+    assert_one_line_error(cli("estimate", bag, "--csv", tmp_path), "is a directory")
+    assert_one_line_error(cli("sim", "--config", SMOOTH, "--duration", 1, "--plot", tmp_path),
+                          "is a directory")
+    assert_one_line_error(cli("estimate", bag, "--csv", keep / "x.csv"), "not a directory")
+    assert_one_line_error(cli("analyze", bag, "--quiet", "--report", keep), "not a directory")
+    assert keep.read_text() == "user data\n"
+    # --force replaces
+    r = cli("estimate", bag, "--csv", keep, "--force")
+    assert r.returncode == 0, r.stderr
+    assert keep.read_text().startswith("t_s,")
