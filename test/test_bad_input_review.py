@@ -201,3 +201,56 @@ def test_outputs_never_overwrite_without_force(tmp_path):
     r = cli("estimate", bag, "--csv", keep, "--force")
     assert r.returncode == 0, r.stderr
     assert keep.read_text().startswith("t_s,")
+
+
+# -- nodes: impossible parameters stop the start with one line ---------------------------------
+@pytest.mark.parametrize("node, params, needle", [
+    # a catch-up step of 1e9 x 1 kHz samples ran out of memory (traceback)
+    ("wheel_sim", ["rate_factor:=1000000000.0"], "samples per second"),
+    # the replaced sample rate was never validated: "Singular matrix"
+    ("wheel_sim", ["sample_rate_Hz:=1000000000000.0"], "samples per second"),
+    ("wheel_sim", ["batch_period_s:=0.0"], "batch_period_s must be > 0"),
+    ("wheel_sim", ["prior_phi_deg:=95.0"], "soil.phi_deg"),
+    # RCLError traceback from create_timer
+    ("estimator", ["diagnostics_period_s:=-1.0"], "diagnostics_period_s must be > 0"),
+    ("estimator", ["pair_window_s:=.nan"], "pair_window_s must be > 0"),
+    ("estimator", ["max_pending:=-5"], "max_pending must be >= 1"),
+])
+def test_node_start_with_impossible_parameter(node, params, needle, ros_env):
+    exe = Path(sys.executable).with_name(node)
+    cmd = [str(exe), "--ros-args"] + [a for p in params for a in ("-p", p)]
+    r = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"{node}: error:") and needle in lines[0], r.stderr
+
+
+# -- command-line numbers ---------------------------------------------------------------------------
+def test_negative_seed_is_one_line(tmp_path):
+    """numpy's 'expected non-negative integer' came out as a traceback from sim and record."""
+    assert_one_line_error(cli("sim", "--config", SMOOTH, "--duration", 1, "--seed", -1), "seed")
+    assert_one_line_error(cli("record", "--config", SMOOTH, "--out", tmp_path / "b", "--duration", 1,
+                              "--seed", -1), "seed")
+    assert not (tmp_path / "b").exists()
+
+
+def test_record_refuses_a_run_that_cannot_fit_in_memory(tmp_path):
+    """`record --duration 1e9` simulated until memory ran out (sim had the cap, record not)."""
+    for extra in (("--duration", 1e9), ("--duration", 1, "--settle", 1e9)):
+        r = cli("record", "--config", SMOOTH, "--out", tmp_path / "b", *extra, timeout=30)
+        assert_one_line_error(r, "samples, more than")
+    assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("opt,value", [("--delay", -1), ("--linger", "nan"),
+                                       ("--wait-for-subscribers", -1)])
+def test_replay_timing_options_must_be_non_negative(block, tmp_path, opt, value):
+    path = write(tmp_path, "b", block, contract_config_dict(load_config(SMOOTH)))
+    assert_one_line_error(cli("replay", path, opt, value), opt)
+
+
+@pytest.mark.parametrize("argv,needle", [(("--seed", -1), "--seed"), (("--rate", 1e9), "--rate"),
+                                         (("--prior-kphi", "nan"), "--prior-kphi")])
+def test_demo_refuses_what_wheel_sim_would_refuse(argv, needle):
+    """The node's one-line reason went to its log: the demo said only 'a node exited'."""
+    assert_one_line_error(cli("demo", *argv), needle)

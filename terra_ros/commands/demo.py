@@ -166,6 +166,15 @@ def run(args) -> int:
     else:
         preset = load_config(resolve_config(args.config)).with_overrides(
             load_N=args.load, slip=args.slip, eta=args.eta)   # ConfigError before any process
+        # what wheel_sim would refuse (its one-line reason goes to its log only)
+        from ..nodes.wheel_sim import MAX_SAMPLES_PER_S
+        if args.seed < 0:
+            raise CommandError(f"--seed must be >= 0 (got {args.seed})")
+        if args.prior_kphi is not None and not 0 <= args.prior_kphi < float("inf"):
+            raise CommandError(f"--prior-kphi must be >= 0 (got {args.prior_kphi:g})")
+        if args.rate * preset.run.sample_rate_Hz > MAX_SAMPLES_PER_S:
+            raise CommandError(f"--rate {args.rate:g} at {preset.run.sample_rate_Hz:g} Hz is more "
+                               f"than {MAX_SAMPLES_PER_S:.0e} samples per second")
     domain = pick_domain(args.domain_id)
     env = local_env(domain)
     logs = []

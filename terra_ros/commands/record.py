@@ -194,6 +194,11 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
     if decimate < 1:
         raise ConfigError("decimation factor must be >= 1")
     total = settle_s + duration_s
+    from .sim import MAX_SAMPLES          # one run is held in memory, as for `sim`
+    if total * cfg.run.sample_rate_Hz > MAX_SAMPLES:
+        raise ConfigError(f"--settle + --duration {total:g} s at {cfg.run.sample_rate_Hz:g} Hz is "
+                          f"{total * cfg.run.sample_rate_Hz:.3g} samples, more than "
+                          f"{MAX_SAMPLES:.0e} in one bag")
     cfg = cfg.with_overrides(duration_s=total)      # the truth records what was simulated
     label = f"record {out.name}"
     t_wall = time.perf_counter()

@@ -33,6 +33,11 @@ def run(args) -> int:
 
     if not args.rate > 0:
         raise CommandError(f"--rate must be > 0 (got {args.rate:g})")
+    for opt, v in (("--delay", args.delay), ("--linger", args.linger),
+                   ("--wait-timeout", args.wait_timeout), ("--wait-for-subscribers",
+                                                           args.wait_for_subscribers)):
+        if not 0 <= v < float("inf"):
+            raise CommandError(f"{opt} must be a finite number >= 0 (got {v:g})")
     topics = args.topics
     infos = bagio.bag_topics(args.bag)          # one-line BagError for a bad path/bag
     if args.no_sim:

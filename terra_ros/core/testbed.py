@@ -267,6 +267,8 @@ class VirtualTestbed:
         self.omega = model.oscillation_frequency(cfg, self.slip)
         self.phase_time = 0.0            # integral of omega dt for the smooth wheel
         self.terrain_x = 0.0             # distance travelled over the terrain [m]
+        if isinstance(seed, (int, np.integer)) and seed < 0:
+            raise SimulationError(f"the noise seed must be a non-negative integer (got {seed})")
         self.rng = np.random.default_rng(seed)
         self._sensor_state = None
         self._build_tables()

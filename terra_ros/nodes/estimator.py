@@ -73,6 +73,12 @@ class EstimatorNode(Node):
         rate = float(p["publish_rate_Hz"])
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"publish_rate_Hz must be > 0 (got {rate!r})")
+        for key in ("diagnostics_period_s", "topic_timeout_s", "event_hold_s", "pair_window_s"):
+            v = float(p[key])
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{key} must be > 0 (got {v!r})")
+        if int(p["max_pending"]) < 1:
+            raise ValueError(f"max_pending must be >= 1 (got {p['max_pending']!r})")
 
         self.est: OnlineEstimator | None = None
         self.config_error: str | None = None

@@ -34,7 +34,7 @@ from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..core.config import ConfigError, config_to_dict, contract_config_dict, load_config
+from ..core.config import ConfigError, config_to_dict, contract_config_dict, load_config, validate
 from ..core.testbed import SimulationError, VirtualTestbed, butterworth, static_sinkage
 from . import msgs, node_main, resolve_config, usage
 
@@ -59,6 +59,9 @@ PARAMS = {
     "prior_K_m": (0.0, "declared soil_prior K [m] (0: the preset's value)"),
 }
 MUTABLE = ("slip", "load_N", "rate_factor", "mute")
+#: simulated samples per wall-clock second (sample_rate_Hz x rate_factor) the node accepts:
+#: far beyond what it can publish, small enough that a catch-up step fits in memory
+MAX_SAMPLES_PER_S = 1.0e6
 
 
 
@@ -94,6 +97,9 @@ class WheelSim(Node):
                                     eta=as_float(p["eta"], "eta"))
         cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=bool(p["sensor_noise"])),
                       run=replace(cfg.run, sample_rate_Hz=as_float(p["sample_rate_Hz"], "sample_rate_Hz")))
+        validate(cfg)                                   # the replaced sample rate and sensor
+        self.rate = cfg.run.sample_rate_Hz
+        self.rate_factor = self._check_rate_factor(p["rate_factor"])
         self.preset_path = str(path)
         self.seed = int(p["seed"])
         if p["model"] not in ("thesis", "augmented"):
@@ -106,13 +112,14 @@ class WheelSim(Node):
         # the first advance() would import scipy.signal's filters lazily (~1 s on a busy
         # machine) inside the paced loop: load them now
         signal.lfilter(*butterworth(cfg), [0.0, 0.0], zi=signal.lfilter_zi(*butterworth(cfg)))
-        self.rate = cfg.run.sample_rate_Hz
-        self.rate_factor = self._check_rate_factor(p["rate_factor"])
         self.publish_clock = bool(p["publish_clock"])
         self.truth_period = as_float(p["truth_period_s"], "truth_period_s")
+        if self.truth_period < 0:
+            raise ValueError(f"truth_period_s must be >= 0 (got {self.truth_period!r})")
         self.prior = {k: as_float(p["prior_" + k], "prior_" + k)
                       for k in ("kphi_prime", "phi_deg", "K_m")}
         self.muted = self._check_mute(p["mute"])
+        validate(self.declared_config(cfg))             # e.g. prior_phi_deg beyond 90
 
         depth = int(p["qos_depth"])
         self.pub_wrench = self.create_publisher(WrenchStamped, msgs.WRENCH_TOPIC, depth)
@@ -139,19 +146,23 @@ class WheelSim(Node):
         self.publish_config()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.timer = self.create_timer(as_float(p["batch_period_s"], "batch_period_s"), self._tick,
-                                       clock=steady)
+        period = as_float(p["batch_period_s"], "batch_period_s")
+        if not period > 0:
+            raise ValueError(f"batch_period_s must be > 0 (got {period!r})")
+        self.timer = self.create_timer(period, self._tick, clock=steady)
         self.get_logger().info(
             f"{cfg.name} ({self.preset_path}): W = {cfg.rig.normal_load_N:g} N, slip = {cfg.run.slip:g}, "
             f"eta = {cfg.contact.eta:g}, sensor = {cfg.sensor.enabled}, {self.rate:g} Hz x "
             f"{self.rate_factor:g}, clock = {self.publish_clock}")
 
     # -- parameters ---------------------------------------------------------------------------
-    @staticmethod
-    def _check_rate_factor(value) -> float:
+    def _check_rate_factor(self, value) -> float:
         v = as_float(value, "rate_factor")
         if v <= 0:
             raise ValueError(f"rate_factor must be > 0 (got {v!r})")
+        if v * self.rate > MAX_SAMPLES_PER_S:
+            raise ValueError(f"rate_factor {v:g} at {self.rate:g} Hz is {v * self.rate:.3g} "
+                             f"samples per second, more than {MAX_SAMPLES_PER_S:.0e}")
         return v
 
     @staticmethod
@@ -217,9 +228,9 @@ class WheelSim(Node):
         return SetParametersResult(successful=True)
 
     # -- publishing ---------------------------------------------------------------------------
-    def declared_config(self):
+    def declared_config(self, cfg=None):
         """What the experimenter knows: the running config with the declared soil prior."""
-        cfg = self.tb.cfg
+        cfg = self.tb.cfg if cfg is None else cfg
         soil = replace(cfg.soil, **{k: v for k, v in self.prior.items() if v > 0})
         return replace(cfg, soil=soil)
 
