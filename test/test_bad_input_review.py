@@ -254,3 +254,9 @@ def test_replay_timing_options_must_be_non_negative(block, tmp_path, opt, value)
 def test_demo_refuses_what_wheel_sim_would_refuse(argv, needle):
     """The node's one-line reason went to its log: the demo said only 'a node exited'."""
     assert_one_line_error(cli("demo", *argv), needle)
+
+
+@pytest.mark.parametrize("duration", [1e-300, 0.0005, 0.002])
+def test_sim_too_short_is_one_line(duration):
+    """Under three samples: IndexError / ValueError tracebacks from the summary."""
+    assert_one_line_error(cli("sim", "--config", SMOOTH, "--duration", duration), "--duration")

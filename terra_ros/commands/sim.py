@@ -48,6 +48,9 @@ def _check_args(args, cfg) -> None:
     if n > MAX_SAMPLES:
         raise CommandError(f"--duration {cfg.run.duration_s:g} s at {cfg.run.sample_rate_Hz:g} Hz "
                            f"is {n:.3g} samples, more than {MAX_SAMPLES:.0e} in one run")
+    if round(n) < 3:             # the default window (second half) needs two samples
+        raise CommandError(f"--duration {cfg.run.duration_s:g} s at {cfg.run.sample_rate_Hz:g} Hz "
+                           f"gives {round(n)} samples, fewer than 3")
 
     if args.window is not None:
         t0, t1 = args.window
@@ -82,7 +85,10 @@ def run(args) -> int:
     n = int(round(cfg.run.duration_s * cfg.run.sample_rate_Hz))
     block = tb.advance(n)
     wall = time.perf_counter() - t0
-    summary = summarize(block, tuple(args.window) if args.window else None)
+    try:
+        summary = summarize(block, tuple(args.window) if args.window else None)
+    except ValueError as exc:       # a window without two samples
+        raise CommandError(str(exc)) from None
     summary["realtime_factor"] = cfg.run.duration_s / wall if wall > 0 else float("inf")
     if args.plot:
         try:
