@@ -260,3 +260,18 @@ def test_demo_refuses_what_wheel_sim_would_refuse(argv, needle):
 def test_sim_too_short_is_one_line(duration):
     """Under three samples: IndexError / ValueError tracebacks from the summary."""
     assert_one_line_error(cli("sim", "--config", SMOOTH, "--duration", duration), "--duration")
+
+
+def test_estimate_reports_the_bags_diagnostics(tmp_path):
+    """NaN samples were dropped by the filter without a word in the output."""
+    cfg = load_config(SMOOTH)
+    blk = simulate(cfg, duration_s=1.0, seed=1)
+    bad = np.arange(len(blk)) % 7 == 0
+    path = write(tmp_path, "nan", replace(blk, drawbar_pull_N=np.where(bad, np.nan, blk.drawbar_pull_N)),
+                 contract_config_dict(cfg))
+    needle = f"drawbar_pull_N: {int(bad.sum())} non-finite values"
+    r = cli("estimate", path)
+    assert r.returncode == 0 and f"diagnostic: {needle}" in r.stdout, r.stdout + r.stderr
+    r = cli("estimate", path, "--json")
+    out = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert out["diagnostics"] == [needle]

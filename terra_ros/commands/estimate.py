@@ -77,7 +77,7 @@ def run(args) -> int:
     out = {"estimates": {n: {"value": final.values[n][0], "std": final.values[n][1],
                              "unit": ESTIMATE_UNITS[n]} for n in NAMES if n in final.values},
            "duration_s": duration, "realtime_factor": rtf, "samples": len(bag),
-           "held": list(final.held), "t_s": final.t_s}
+           "held": list(final.held), "t_s": final.t_s, "diagnostics": list(bag.diagnostics)}
     try:
         if args.csv:
             write_csv(history, args.csv)
@@ -86,8 +86,8 @@ def run(args) -> int:
                          t0=float(bag.t_s[0]))
     except (OSError, ValueError) as exc:
         raise CommandError(f"cannot write the output: {exc}") from None
-    if args.json:
-        print(json.dumps(out))
+    if args.json:    # strict JSON: an undefined number is null, never NaN
+        print(json.dumps(_strict(out), allow_nan=False))
     else:
         print(f"{args.bag}: {len(bag)} samples, {duration:.2f} s, "
               f"estimated at {rtf:.0f}x real time")
@@ -96,11 +96,24 @@ def run(args) -> int:
         if final.held:
             print(f"  held near prior (not separable at the slips in this bag): "
                   f"{', '.join(final.held)}")
+        for line in bag.diagnostics:
+            print(f"diagnostic: {line}")
         if args.csv:
             print(f"csv: {args.csv}")
         if args.plot:
             print(f"plot: {args.plot}")
     return 0
+
+
+def _strict(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def write_csv(history, path) -> None:
