@@ -275,3 +275,16 @@ def test_estimate_reports_the_bags_diagnostics(tmp_path):
     r = cli("estimate", path, "--json")
     out = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     assert out["diagnostics"] == [needle]
+
+
+def test_binary_yaml_is_a_config_error(tmp_path):
+    """A binary file given as YAML: UnicodeDecodeError traceback (presets, estimator and
+    augmented parameter files)."""
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\x89MCAP0\r\n\xff\xfe\x00\x01" * 10)
+    with pytest.raises(ConfigError, match="not a text"):
+        load_config(binary)
+    with pytest.raises(ConfigError, match="not a text"):
+        EstimatorParams.from_yaml(binary)
+    assert_one_line_error(cli("sim", "--config", binary), "not a text")
+    assert_one_line_error(cli("published", "--params", binary), "not a text")

@@ -36,10 +36,9 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from . import model
-from .config import ConfigError, TestbedConfig
+from .config import ConfigError, TestbedConfig, read_yaml_file
 from .effects import Effect
 
 PARAMS_YAML = Path(__file__).resolve().parents[1] / "data" / "augmented.yaml"
@@ -136,13 +135,7 @@ def load_params(path: str | Path | None = None) -> AugmentedParams:
 
 
 def _read(path: Path) -> AugmentedParams:
-    if not path.is_file():
-        raise ConfigError(f"augmented parameter file not found: {path}")
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML ({str(exc).splitlines()[0]})") from None
-    return params_from_dict(doc)
+    return params_from_dict(read_yaml_file(path, "augmented parameter file"))
 
 
 @lru_cache(maxsize=1)
