@@ -264,14 +264,9 @@ def run(args) -> int:
             raise ConfigError(f"--log-rate {args.log_rate:g}: sample_rate_Hz "
                               f"{cfg.run.sample_rate_Hz:g} must be an integer multiple of it")
         decimate = int(round(ratio))
-    effects, names = (), ()
-    if args.model == "augmented":
-        try:
-            from ..core.augmented import augmented_effects
-        except ImportError:
-            raise ConfigError("--model augmented: terra_ros.core.augmented is not available") from None
-        effects = augmented_effects(cfg)
-        names = tuple(getattr(e, "name", type(e).__name__) for e in effects)
+    from ..core.augmented import model_effects
+    effects = model_effects(cfg, args.model)
+    names = tuple(getattr(e, "name", type(e).__name__) for e in effects)
     summary = make_bag(cfg, args.out, duration_s=args.duration, seed=args.seed, effects=effects,
                        effects_names=names, declared_cfg=declared_cfg,
                        declare_dynamic=not args.undeclared_dynamic, slip_steps=steps,

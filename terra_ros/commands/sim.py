@@ -70,11 +70,8 @@ def build_testbed(args):
         from dataclasses import replace
         cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
     _check_args(args, cfg)
-    effects = ()
-    if args.model == "augmented":
-        from ..core.augmented import augmented_effects
-        effects = augmented_effects(cfg)
-    return cfg, VirtualTestbed(cfg, seed=args.seed, effects=effects)
+    from ..core.augmented import model_effects
+    return cfg, VirtualTestbed(cfg, seed=args.seed, effects=model_effects(cfg, args.model))
 
 
 def run(args) -> int:

@@ -254,6 +254,17 @@ class Runout(Effect):
         return {"eccentricity_m": self.eccentricity_m}
 
 
+MODELS = ("thesis", "augmented")
+
+
+def model_effects(cfg: TestbedConfig, model: str) -> list[Effect]:
+    """What ``--model`` adds to the thesis model: nothing for ``thesis``, the fitted effects
+    for ``augmented``; any other name is a :class:`ConfigError`."""
+    if model not in MODELS:
+        raise ConfigError(f"model must be 'thesis' or 'augmented' (got {model!r})")
+    return augmented_effects(cfg) if model == "augmented" else []
+
+
 def augmented_effects(cfg: TestbedConfig, params: AugmentedParams | None = None,
                       seed: int | None = None, coordinate: str = "rim") -> list[Effect]:
     """Effects of the augmented model for this configuration (``--model augmented``).

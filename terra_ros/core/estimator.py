@@ -281,18 +281,14 @@ class _Geometry:
     __slots__ = ("j", "moments", "S_sw", "S_cw", "sum_sw", "sum_cw")
 
     def __init__(self, z: float, slip: float, cfg: TestbedConfig, n_nodes: int):
-        w, ct, soil = cfg.wheel, cfg.contact, cfg.soil
+        w, soil = cfg.wheel, cfg.soil
         r, b = w.radius_m, w.width_m
-        tf = math.acos(min(max(1.0 - z / r, -1.0), 1.0))                 # Eq. 3.14
-        tr = -math.acos(min(max(1.0 - ct.eta * z / r, -1.0), 1.0))       # Eq. 3.15
-        tm = (ct.b0 + ct.b1 * slip) * tf                                  # Eq. 3.16
-        x, wq = _gauss_legendre(n_nodes)
-        th = np.concatenate([tr + (tm - tr) * x, tm + (tf - tm) * x])
-        wt = np.concatenate([(tm - tr) * wq, (tf - tm) * wq])
+        tf, tr, tm = (float(a) for a in model.contact_angles(z, slip, w, cfg.contact))
+        th, wt = model.quadrature_nodes(tf, tr, tm, n_nodes)
         th_eq = model.equivalent_angle(th, tf, tr, tm)                    # ERRATA 2
         base = np.maximum(np.cos(th_eq) - math.cos(tf), 0.0)
         shape = (r / b) ** soil.n * (base if soil.n == 1.0 else np.power(base, soil.n))
-        self.j = r * (tf - th - (1.0 - slip) * (math.sin(tf) - np.sin(th)))   # Eq. 3.19
+        self.j = model.shear_displacement(th, tf, slip, r)                # Eq. 3.19
         sw, cw = np.sin(th) * wt, np.cos(th) * wt
         # columns: cos, sin, 1, shape*cos, shape*sin, shape (all times the weights)
         self.moments = np.column_stack([cw, sw, wt, shape * cw, shape * sw, shape * wt])
@@ -300,16 +296,6 @@ class _Geometry:
         self.S_cw = float(shape @ cw)
         self.sum_sw = float(sw.sum())
         self.sum_cw = float(cw.sum())
-
-
-_GL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _gauss_legendre(n: int):
-    if n not in _GL:
-        x, w = np.polynomial.legendre.leggauss(n)
-        _GL[n] = (0.5 * (x + 1.0), 0.5 * w)
-    return _GL[n]
 
 
 def batch_force_parts(geo: _Geometry, cfg: TestbedConfig, kphi, tanphi, K):

@@ -34,7 +34,7 @@ DEFAULT_NODES = 24
 _GL_CACHE: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+def gauss_legendre_01(n: int) -> tuple[np.ndarray, np.ndarray]:
     if n not in _GL_CACHE:
         x, w = np.polynomial.legendre.leggauss(n)
         _GL_CACHE[n] = (0.5 * (x + 1.0), 0.5 * w)  # mapped to [0, 1]
@@ -61,6 +61,13 @@ def exit_angle(z, radius_m, eta):
 def peak_stress_angle(theta_f, slip, b0, b1):
     """theta_m = (b0 + b1 i) theta_f  (Eq. 3.16 / 4.5)."""
     return (b0 + b1 * slip) * np.asarray(theta_f, float)
+
+
+def contact_angles(z, slip, wheel: WheelParams, contact: ContactParams):
+    """(theta_f, theta_r, theta_m) at sinkage z: Eqs. 3.14, 3.15 and 3.16 together."""
+    tf = entry_angle(z, wheel.radius_m)
+    tr = exit_angle(z, wheel.radius_m, contact.eta)
+    return tf, tr, peak_stress_angle(tf, slip, contact.b0, contact.b1)
 
 
 def slip_ratio(wheel_speed_rad_s, carriage_speed_m_s, radius_m):
@@ -157,9 +164,9 @@ class ForceParts:
                 self.torque_Nm + dp * self.gain_torque_m3)
 
 
-def _nodes(theta_f, theta_r, theta_m, n_nodes):
+def quadrature_nodes(theta_f, theta_r, theta_m, n_nodes):
     """Quadrature nodes/weights on [theta_r, theta_m] U [theta_m, theta_f], shape (..., 2N)."""
-    x, w = _gauss_legendre(n_nodes)
+    x, w = gauss_legendre_01(n_nodes)
     tf, tr, tm = (np.asarray(a, float)[..., None] for a in (theta_f, theta_r, theta_m))
     th = np.concatenate([tr + (tm - tr) * x, tm + (tf - tm) * x], axis=-1)
     wt = np.concatenate([(tm - tr) * w, (tf - tm) * w * np.ones_like(tm)], axis=-1)
@@ -172,10 +179,8 @@ def force_parts(z, slip, wheel: WheelParams, soil: SoilParams, contact: ContactP
     z = np.atleast_1d(np.asarray(z, float))
     check_sinkage(z, wheel, contact)
     r, b = wheel.radius_m, wheel.width_m
-    tf = entry_angle(z, r)
-    tr = exit_angle(z, r, contact.eta)
-    tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
-    th, wt = _nodes(tf, tr, tm, n_nodes)
+    tf, tr, tm = contact_angles(z, slip, wheel, contact)
+    th, wt = quadrature_nodes(tf, tr, tm, n_nodes)
     tfb = tf[:, None]
     s, c = np.sin(th), np.cos(th)
     # Eq. 4.2 on the nodes.  Front nodes theta_m + x (theta_f - theta_m) give
@@ -217,10 +222,8 @@ def wheel_forces(z, slip, wheel: WheelParams, soil: SoilParams, contact: Contact
         return force_parts(z, slip, wheel, soil, contact, n_nodes).with_pressure(dp)
     check_sinkage(z, wheel, contact)
     r, b = wheel.radius_m, wheel.width_m
-    tf = entry_angle(z, r)
-    tr = exit_angle(z, r, contact.eta)
-    tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
-    th, wt = _nodes(tf, tr, tm, n_nodes)
+    tf, tr, tm = contact_angles(z, slip, wheel, contact)
+    th, wt = quadrature_nodes(tf, tr, tm, n_nodes)
     sigma = np.maximum(normal_stress_static(th, tf[:, None], tr[:, None], tm[:, None], soil, wheel)
                        + dp[:, None], 0.0)
     tau = shear_stress(sigma, th, tf[:, None], slip, soil, r)
@@ -298,12 +301,10 @@ def grouser_passive_stress(z, theta_k, slip, wheel: WheelParams, soil: SoilParam
     """
     z, thk = np.broadcast_arrays(np.asarray(z, float), np.asarray(theta_k, float))
     h, r = wheel.grouser_height_m, wheel.radius_m
-    tf = entry_angle(z, r)
-    tr = exit_angle(z, r, contact.eta)
-    tm = peak_stress_angle(tf, slip, contact.b0, contact.b1)
+    tf, tr, tm = contact_angles(z, slip, wheel, contact)
     hi = np.clip(thk, tr, tf)
     lo = np.maximum(hi - surcharge_length(h, soil.phi_rad) / r, tr)
-    x, w = _gauss_legendre(n_arc)
+    x, w = gauss_legendre_01(n_arc)
     arc = lo[..., None] + (hi - lo)[..., None] * x                   # (..., n_arc)
     sig = normal_stress_static(arc, tf[..., None], tr[..., None], tm[..., None], soil, wheel)
     q = np.sum(sig * w, axis=-1)                                      # mean over the arc

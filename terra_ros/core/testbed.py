@@ -322,15 +322,14 @@ class VirtualTestbed:
         hs = dt / m                      # RK4 step
         # time-only quantities, at whole and half RK4 steps; samples every 2 m entries
         k = np.arange(2 * n * m + 1) * 0.5
-        if grouser:
-            ang = self.wheel_angle + ww * hs * k
-            arg = ng * ang + phi0
-        else:
-            arg = self.phase_time + omega * hs * k + phi0
-        sin_arg = np.sin(arg).tolist()
         t_half = self.n * dt + k * hs
         x_half = self.terrain_x + self.carriage_speed * hs * k
         ang_half = self.wheel_angle + ww * hs * k
+        if grouser:
+            arg = ng * ang_half + phi0
+        else:
+            arg = self.phase_time + omega * hs * k + phi0
+        sin_arg = np.sin(arg).tolist()
         smp = slice(0, 2 * n * m, 2 * m)
         scale = np.ones_like(k); extra = np.zeros_like(k); zoff = np.zeros_like(k)
         fric = []

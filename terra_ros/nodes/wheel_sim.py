@@ -102,13 +102,8 @@ class WheelSim(Node):
         self.rate_factor = self._check_rate_factor(p["rate_factor"])
         self.preset_path = str(path)
         self.seed = int(p["seed"])
-        if p["model"] not in ("thesis", "augmented"):
-            raise ConfigError(f"model must be 'thesis' or 'augmented' (got {p['model']!r})")
-        effects = ()
-        if p["model"] == "augmented":
-            from ..core.augmented import augmented_effects
-            effects = augmented_effects(cfg)
-        self.tb = VirtualTestbed(cfg, seed=self.seed, effects=effects)
+        from ..core.augmented import model_effects
+        self.tb = VirtualTestbed(cfg, seed=self.seed, effects=model_effects(cfg, p["model"]))
         # the first advance() would import scipy.signal's filters lazily (~1 s on a busy
         # machine) inside the paced loop: load them now
         signal.lfilter(*butterworth(cfg), [0.0, 0.0], zi=signal.lfilter_zi(*butterworth(cfg)))
