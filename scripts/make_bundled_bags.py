@@ -71,17 +71,46 @@ def entries():
         yield bag_name(label, load, slip), preset, load, slip, eta
 
 
+# The declared soil_prior is offset from the soil the data were made with (issue 15: an
+# estimator that merely returns its prior must not pass): k'phi x(1 +- 30 %), phi +- 4 deg,
+# K x(1 +- 40 %).  The sign pattern cycles through all eight (k'phi, phi, K) combinations in
+# the order of MATRIX, so every pattern occurs four times and each preset sees several.
+PRIOR_KPHI_REL, PRIOR_PHI_DEG, PRIOR_K_REL = 0.30, 4.0, 0.40
+PRIOR_SIGNS = [(+1, -1, +1), (-1, +1, -1), (+1, +1, -1), (-1, -1, +1),
+               (+1, -1, -1), (-1, +1, +1), (+1, +1, +1), (-1, -1, -1)]
+
+
+def prior_offset(index: int) -> dict:
+    """The declared prior's offset from the truth for the ``index``-th bag of MATRIX."""
+    sk, sp, sK = PRIOR_SIGNS[index % len(PRIOR_SIGNS)]
+    return {"kphi_prime_rel": sk * PRIOR_KPHI_REL, "phi_deg": sp * PRIOR_PHI_DEG,
+            "K_rel": sK * PRIOR_K_REL}
+
+
+def declared_soil(soil, offset: dict):
+    """The soil_prior /testbed/config declares: the true soil moved by ``offset``."""
+    return replace(soil, kphi_prime=round(soil.kphi_prime * (1.0 + offset["kphi_prime_rel"]), 9),
+                   phi_deg=soil.phi_deg + offset["phi_deg"],
+                   K_m=round(soil.K_m * (1.0 + offset["K_rel"]), 9))
+
+
 def make_one(name, preset, load, slip, eta, out_dir: Path, level: int = ZSTD_LEVEL,
              duration_s: float = DURATION_S, settle_s: float = SETTLE_S,
              log_rate_Hz: float = LOG_RATE_HZ) -> dict:
     cfg = load_config(REPO / "config" / f"{preset}.yaml").with_overrides(load_N=load, slip=slip, eta=eta)
     cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
+    offset = prior_offset([e[0] for e in entries()].index(name))
+    declared = replace(cfg, soil=declared_soil(cfg.soil, offset))
     decimate = int(round(cfg.run.sample_rate_Hz / log_rate_Hz))
     return make_bag(cfg, out_dir / name, duration_s=duration_s, seed=bag_seed(name),
                     settle_s=settle_s, decimate=decimate, overwrite=True,
-                    compression_level=level,
+                    compression_level=level, declared_cfg=declared,
                     extra_truth={"bundled": {"preset": preset, "name": name,
-                                             "generator": "scripts/make_bundled_bags.py"}})
+                                             "generator": "scripts/make_bundled_bags.py"},
+                                 "declared_prior_offset": offset,
+                                 "soil": {"kphi_prime": cfg.soil.kphi_prime,
+                                          "phi_deg": cfg.soil.phi_deg, "K_m": cfg.soil.K_m,
+                                          "n": cfg.soil.n}})
 
 
 def table_rows(out_dir: Path, names) -> list[dict]:
@@ -102,18 +131,28 @@ def table_rows(out_dir: Path, names) -> list[dict]:
             "Fz": float(np.mean(d.normal_force_N)), "T": float(np.mean(d.torque_Nm)),
             "A": float(steady[0].get("amplitude_Pa", float("nan"))),
             "omega": float(steady[0].get("omega_rad_s", float("nan"))),
+            "offset": d.truth.get("declared_prior_offset") or {},
         })
     return rows
 
 
+def _offset_text(off: dict) -> str:
+    if not off:
+        return "none"
+    return (f"{100 * off['kphi_prime_rel']:+.0f} % / {off['phi_deg']:+.0f} deg / "
+            f"{100 * off['K_rel']:+.0f} %")
+
+
 def render_table(rows) -> str:
     head = ("| bag | wheel | W [N] | slip | eta | s | Hz | kB | mean z [mm] | mean DP [N] "
-            "| mean Fz [N] | mean T [N m] | truth A [Pa] | truth omega [rad/s] |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "| mean Fz [N] | mean T [N m] | truth A [Pa] | truth omega [rad/s] "
+            "| prior offset k'phi / phi / K |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     body = "".join(
         f"| `{r['name']}` | {r['wheel']} | {r['W']:g} | {r['slip']:g} | {r['eta']:g} | "
         f"{r['seconds']:.0f} | {r['rate']:.0f} | {r['size'] / 1e3:.0f} | {r['z_mm']:.2f} | "
-        f"{r['DP']:.2f} | {r['Fz']:.2f} | {r['T']:.3f} | {r['A']:.1f} | {r['omega']:.2f} |\n"
+        f"{r['DP']:.2f} | {r['Fz']:.2f} | {r['T']:.3f} | {r['A']:.1f} | {r['omega']:.2f} | "
+        f"{_offset_text(r['offset'])} |\n"
         for r in rows)
     total = sum(r["size"] for r in rows)
     return head + body + f"\n{len(rows)} bags, {total / 1e6:.1f} MB in all.\n"
@@ -136,9 +175,13 @@ the smooth wheel at 15/48/64 N (eta per ERRATA item 8), the 16x10 mm grouser whe
   1 kHz x 4 topics would be ~75 MB; at 250 Hz all bags fit in 30 MB.  The declared
   /testbed/config says `run.sample_rate_Hz: 250`, `run.decimation: 4` and
   `sensor.filter_sample_rate_Hz: 1000`.  Make 1 kHz bags with `terra-ros record`.
-* /testbed/config declares the preset (soil_prior = the soil the data were made with);
-  /sim/truth has the full simulation config, the seed, and the steady-state means of the
-  dynamic term; /sim/samples the per-sample truth (amplitude_Pa, omega_rad_s, ...).
+* /testbed/config declares the preset, except that its **soil_prior is offset from the soil
+  the data were made with**: k'phi x(1 +- 30 %), phi +- 4 deg, K x(1 +- 40 %), the sign pattern
+  cycling through all eight combinations (columns "prior offset" below).  An estimator that
+  returns its prior is therefore visibly wrong on these bags.
+  /sim/truth has the full simulation config (the true soil also as `soil`), the offset as
+  `declared_prior_offset`, the seed, and the steady-state means of the dynamic term;
+  /sim/samples the per-sample truth (amplitude_Pa, omega_rad_s, ...).
 * Regenerate (deterministic, fixed seeds): `.venv/bin/python scripts/make_bundled_bags.py`.
 
 """
@@ -163,6 +206,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+", metavar="NAME", help="only these bags")
     ap.add_argument("--list", action="store_true", help="list the bag names and exit")
     ap.add_argument("--no-readme", action="store_true", help="do not write README.md / the docs table")
+    ap.add_argument("--readme-section", action="store_true",
+                    help="also rewrite the marked table in docs/readme/bags.md")
     ap.add_argument("--table-only", action="store_true",
                     help="only rewrite bags/README.md and the docs table from the existing bags")
     args = ap.parse_args(argv)
@@ -190,7 +235,8 @@ def main(argv=None) -> int:
     if not args.no_readme and not args.only:
         table = render_table(rows)
         (args.out / "README.md").write_text(README_HEAD + table)
-        update_marked(REPO / "docs" / "readme" / "bags.md", table)
+        if args.readme_section:       # docs/readme/ belongs to the README's editor: opt-in
+            update_marked(REPO / "docs" / "readme" / "bags.md", table)
     if not args.only and total > SIZE_BUDGET_BYTES:
         print(f"make_bundled_bags: error: {total / 1e6:.1f} MB exceeds the 30 MB budget", file=sys.stderr)
         return 1
