@@ -13,7 +13,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    package_data={"terra_ros": ["data/*.yaml"]},
+    package_data={"terra_ros": ["data/*.yaml", "data/cmu_single_wheel/*.csv",
+                               "data/cmu_single_wheel/LICENSE", "data/cmu_single_wheel/README.md"]},
     python_requires=">=3.11",
     install_requires=[
         "numpy", "scipy", "filterpy", "pyyaml", "matplotlib",

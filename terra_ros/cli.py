@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo", "demo")
+COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo", "demo", "steady")
 
 
 class CommandError(Exception):

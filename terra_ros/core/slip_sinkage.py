@@ -1,0 +1,124 @@
+"""Slip sinkage: the extra sinkage of a driven wheel that digs itself in (excavation).
+
+The thesis model (Eqs. 4.9-4.11) puts the wheel where the soil's stresses carry the load; a
+wheel that slips also carries soil rearward and sits in the rut it digs, so the measured
+sinkage (below the initial surface) is the contact sinkage z_c plus an excavated depth
+dz(i).  Each form below is one parameter on top of the declared model:
+
+* ``datum``  dz = d: a constant offset of the sinkage datum (no physics: the CMU README leaves
+  the datum of its sinkage channel open, the wheel being assumed to start 31.5 mm above the
+  sand);
+* ``linear`` dz = a i z_c: sinkage proportional to slip, the first-order slip-sinkage law;
+* ``lyasko`` dz = a z_c [(1 + i)/(1 - 0.5 i) - 1]: Lyasko's slip-sinkage z = z0 (1+i)/(1-0.5i)
+  (J. Terramechanics 47, 2010) with its coefficient free (a = 1 is Lyasko's own law);
+* ``shear``  dz = a z_c (1 - exp(-j_r/K)): the excavated soil follows the shear the rim
+  mobilises, measured by the Janosi-Hanamoto factor at the exit angle, j_r = j(theta_r) of
+  Eq. 3.19; it grows with slip and saturates once the shear is fully mobilised (Ding et al.'s
+  observation that slip sinkage follows the shear displacement).
+
+The forms are used by the steady-state loop (:mod:`terra_ros.core.steady`) and, through
+:class:`SlipSinkage`, by the virtual testbed: ``VirtualTestbed(cfg, effects=[...])``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model
+from .config import ConfigError
+from .effects import Effect
+
+
+@dataclass(frozen=True)
+class SinkageForm:
+    """One slip-sinkage law with one parameter (name, unit, prior mean/sd, bounds)."""
+
+    name: str
+    parameter: str
+    unit: str
+    prior_mean: float
+    prior_sd: float
+    lower: float
+    upper: float
+    evidence: str
+
+    def extra_sinkage_m(self, value, z_contact_m, slip, theta_f, theta_r, radius_m, K_m):
+        """dz [m] at contact sinkage(s) z_c, vectorised (see the module docstring)."""
+        z = np.asarray(z_contact_m, float)
+        i = max(float(slip), 0.0)
+        if self.name == "datum":
+            return np.full_like(z, value)
+        if self.name == "linear":
+            return value * i * z
+        if self.name == "lyasko":
+            return value * z * ((1.0 + i) / (1.0 - 0.5 * i) - 1.0)
+        if self.name == "shear":
+            tf, tr = np.asarray(theta_f, float), np.asarray(theta_r, float)
+            j_r = radius_m * (tf - tr - (1.0 - i) * (np.sin(tf) - np.sin(tr)))   # Eq. 3.19
+            return value * z * (1.0 - np.exp(-np.maximum(j_r, 0.0) / K_m))
+        raise ConfigError(f"unknown slip-sinkage form {self.name!r}")
+
+
+FORMS: dict[str, SinkageForm] = {
+    f.name: f for f in (
+        SinkageForm("datum", "offset_m", "m", 0.0, 0.01, -0.03, 0.03,
+                    "constant sinkage residual at every slip (datum of the sinkage channel)"),
+        SinkageForm("linear", "a", "1", 0.0, 1.0, -1.0, 5.0,
+                    "sinkage residual growing in proportion to slip"),
+        SinkageForm("lyasko", "a", "1", 0.0, 1.0, -1.0, 5.0,
+                    "sinkage residual growing faster than slip (Lyasko's law)"),
+        SinkageForm("shear", "a", "1", 0.0, 1.0, -1.0, 5.0,
+                    "sinkage residual growing with slip and saturating (shear mobilised)"),
+    )
+}
+
+
+def form(name: str) -> SinkageForm:
+    if name not in FORMS:
+        raise ConfigError(f"slip-sinkage form must be one of {sorted(FORMS)} (got {name!r})")
+    return FORMS[name]
+
+
+def measured_sinkage(form_name: str | None, value: float, z_contact_m, slip, wheel, soil, contact):
+    """Sinkage below the initial surface for contact sinkage(s) z_c: z_c + dz(i)."""
+    z = np.asarray(z_contact_m, float)
+    if form_name is None:
+        return z
+    tf, tr, _ = model.contact_angles(z, slip, wheel, contact)
+    return z + form(form_name).extra_sinkage_m(value, z, slip, tf, tr, wheel.radius_m, soil.K_m)
+
+
+class SlipSinkage(Effect):
+    """The testbed's view of slip sinkage: the rig sits dz deeper than the soil forces say.
+
+    The soil forces are evaluated at z - dz(x) with dz(x) = dz (1 - exp(-x/L)): the rut is dug
+    over the first few settling lengths L of travel (the CMU wheel's sinkage settles within
+    about 300 mm).  ``dz`` is the steady excavated depth, e.g. from :func:`steady_depth`.
+    """
+
+    name = "slip_sinkage"
+    kind = "trend"
+
+    def __init__(self, depth_m: float, settling_length_m: float = 0.1, form_name: str = ""):
+        if not (math.isfinite(depth_m) and math.isfinite(settling_length_m) and settling_length_m > 0):
+            raise ConfigError("slip sinkage: depth must be finite and the settling length > 0")
+        self.depth_m = float(depth_m)
+        self.settling_length_m = float(settling_length_m)
+        self.form_name = form_name
+
+    def sinkage_offset_m(self, t_s, x_m, wheel_angle_rad):
+        x = np.maximum(np.asarray(x_m, float), 0.0)
+        return -self.depth_m * (1.0 - np.exp(-x / self.settling_length_m))
+
+    def parameters(self):
+        return {"form": self.form_name, "depth_m": self.depth_m,
+                "settling_length_m": self.settling_length_m}
+
+
+def steady_depth(form_name: str, value: float, z_contact_m: float, slip: float, wheel, soil,
+                 contact) -> float:
+    """dz [m] of a form at one operating point's contact sinkage (for :class:`SlipSinkage`)."""
+    return float(measured_sinkage(form_name, value, np.array([z_contact_m]), slip, wheel, soil,
+                                  contact)[0] - z_contact_m)

@@ -1,0 +1,575 @@
+"""Steady-state loop on measured single-wheel trials: read, solve, fit, hold out, compare.
+
+Every force comes from :func:`terra_ros.core.model.force_parts` (Eqs. 4.9-4.11): this module
+holds no second copy of the physics.  A trial is one row of mean values over a window
+(drawbar pull, normal force, sinkage; no torque) at one slip ratio.  The rig of the CMU
+testbed does not servo the load, so each trial is solved with its own measured normal force
+as the load:
+
+* sinkage:       the contact sinkage z_c with Fz0(z_c, i) = Fz_measured, plus the slip sinkage
+                 dz(i) of the selected form (:mod:`terra_ros.core.slip_sinkage`, none before);
+* drawbar pull:  F0x(z_c, i) (Eq. 4.10);
+* normal force:  Fz0 at the measured sinkage (its contact part), i.e. the pressure-sinkage
+                 check of Eq. 4.9 against the measured pair.
+
+The fit adjusts k'phi, phi, K and eta (n from the pressing tests or the preset) with a Gaussian
+prior; scores are leave-one-slip-level-out, against the repeat scatter of the repeats and a
+no-physics baseline that interpolates the measured means between slip levels.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from scipy import optimize
+
+from . import model
+from . import slip_sinkage as ss
+from .config import (ConfigError, ContactParams, SoilParams, TestbedConfig, WheelParams,
+                     config_from_dict, read_yaml_file)
+
+CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N")
+
+
+class SteadyInputError(ConfigError):
+    """Unusable trial data (missing column, NaN, wrong unit, empty domain): one line."""
+
+
+# ---------------------------------------------------------------------------------------
+# preset
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SteadySettings:
+    """The ``steady:`` section of a preset (defaults are generic, nothing wheel-specific)."""
+
+    max_slip_angle_deg: float = 1.0        # |commanded slip angle| at most this: in domain
+    min_slip: float = -0.01                # towed within this counts as slip 0; below: skid
+    max_slip: float = 0.99
+    slip_level_decimals: int = 2           # trials whose slips round alike are one level
+    carriage_speed_m_s: float = 0.01       # used when the CSV has no carriage-speed column
+    kphi_prior_sd_rel: float = 0.5         # prior sd of ln k'phi
+    phi_prior_sd_deg: float = 5.0
+    K_prior_sd_rel: float = 0.5            # prior sd of ln K
+    eta_prior_sd: float = 0.15
+    eta_bounds: tuple = (0.3, 1.0)
+    phi_bounds_deg: tuple = (10.0, 50.0)
+    pressing_csv: str = ""                 # relative to the trials CSV's folder
+    n_from: str = "preset"                 # preset | wheel | plates
+    kphi_prior_from: str = "preset"        # preset | wheel | plates
+    forms: tuple = ("datum", "linear", "lyasko", "shear")
+    sinkage_floor_m: float = 2e-5          # resolution floors of the repeat scatter
+    force_floor_N: float = 0.1
+    alt_radius_m: float = 0.0              # the other geometry (0: none)
+    alt_width_m: float = 0.0
+    nodes: int = 16                        # Gauss-Legendre nodes per sub-interval
+    grid_points: int = 160                 # contact-sinkage grid of the steady solve
+    geometry_note: str = ""
+
+
+@dataclass(frozen=True)
+class SteadyPreset:
+    cfg: TestbedConfig
+    settings: SteadySettings
+    path: str = ""
+
+
+def load_preset(path: str | Path) -> SteadyPreset:
+    """A testbed preset with a ``steady:`` section (unknown keys there are an error)."""
+    p = Path(path)
+    doc = read_yaml_file(p, "preset")
+    if not isinstance(doc, Mapping):
+        raise ConfigError(f"{p}: a preset must be a YAML mapping")
+    st = doc.get("steady") or {}
+    if not isinstance(st, Mapping):
+        raise ConfigError(f"{p}: steady: expected a mapping")
+    known = SteadySettings.__dataclass_fields__
+    kw: dict[str, Any] = {}
+    for k, v in st.items():
+        if k not in known:
+            raise ConfigError(f"{p}: steady.{k}: unknown key")
+        d = getattr(SteadySettings(), k)
+        if isinstance(d, tuple):
+            if not isinstance(v, (list, tuple)):
+                raise ConfigError(f"{p}: steady.{k}: expected a list")
+            v = tuple(v)
+        elif isinstance(d, bool) or isinstance(d, str):
+            v = str(v)
+        elif isinstance(d, int):
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ConfigError(f"{p}: steady.{k}: expected an integer, got {v!r}")
+        elif isinstance(d, float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{p}: steady.{k}: expected a finite number, got {v!r}")
+            v = float(v)
+        kw[k] = v
+    s = SteadySettings(**kw)
+    for f in s.forms:
+        ss.form(f)
+    for k in ("n_from", "kphi_prior_from"):
+        if getattr(s, k) not in ("preset", "wheel", "plates"):
+            raise ConfigError(f"{p}: steady.{k} must be preset, wheel or plates")
+    if s.grid_points < 20 or s.nodes < 4:
+        raise ConfigError(f"{p}: steady.grid_points >= 20 and steady.nodes >= 4 needed")
+    cfg = config_from_dict({k: v for k, v in doc.items() if k != "steady"}, name=p.stem)
+    return SteadyPreset(cfg, s, str(p))
+
+
+# ---------------------------------------------------------------------------------------
+# trials: reader and domain split
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Trials:
+    """Mean values of in-domain trials (SI units), one entry per trial."""
+
+    row: np.ndarray
+    slip: np.ndarray
+    level: np.ndarray                      # slip level index (0..L-1, sorted by slip)
+    level_slip: np.ndarray                 # mean slip of each level, shape (L,)
+    drawbar_pull_N: np.ndarray
+    normal_force_N: np.ndarray
+    sinkage_m: np.ndarray
+    std_drawbar_pull_N: np.ndarray
+    std_normal_force_N: np.ndarray
+    std_sinkage_m: np.ndarray
+    carriage_speed_m_s: np.ndarray
+    rim_speed_m_s: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.slip)
+
+    def subset(self, mask) -> "Trials":
+        mask = np.asarray(mask, bool)
+        kept = np.unique(self.level[mask])
+        remap = {old: new for new, old in enumerate(kept)}
+        d = {k: getattr(self, k)[mask] for k in self.__dataclass_fields__
+             if k not in ("level", "level_slip")}
+        return Trials(level=np.array([remap[x] for x in self.level[mask]], int),
+                      level_slip=self.level_slip[kept], **d)
+
+    def measured(self, channel: str) -> np.ndarray:
+        return getattr(self, channel)
+
+
+@dataclass
+class DomainReport:
+    total: int
+    used: int
+    out_of_domain: int
+    reasons: dict                          # reason -> count (a trial counts once, first reason)
+    levels: list                           # [(slip, count)]
+
+
+_NEEDED = ("slip", "DP_N", "std_DP_N", "Fz_N", "std_Fz_N")
+_ANGLE = ("beta_deg_cmd", "avg_angle_deg", "slip_angle_deg")
+
+
+def _number(text: str, col: str, line: int, path: str) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise SteadyInputError(f"{path}: line {line}: column {col}: not a number ({text!r})") from None
+    if not math.isfinite(v):
+        raise SteadyInputError(f"{path}: line {line}: column {col} is {text.strip()} (not finite)")
+    return v
+
+
+def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
+                ) -> tuple[Trials, DomainReport]:
+    """Read a trials CSV (the CMU format, see data/cmu_single_wheel/README.md).
+
+    Columns: slip, DP_N, std_DP_N, Fz_N, std_Fz_N, a slip angle (beta_deg_cmd), sinkage as
+    ``sinkage_mm``/``std_sinkage_mm`` or ``sinkage_m``/``std_sinkage_m``; optional
+    ``avg_Vx_mm_s`` (carriage speed) and ``avg_Vry_mm_s`` (rim speed).  Out-of-domain trials
+    (skid, slip angle) are counted by reason.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise SteadyInputError(f"trials file not found: {p}")
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+            header = rows[0].keys() if rows else []
+    except UnicodeDecodeError:
+        raise SteadyInputError(f"{p}: not a text CSV file") from None
+    except csv.Error as exc:
+        raise SteadyInputError(f"{p}: malformed CSV ({exc})") from None
+    if not rows:
+        raise SteadyInputError(f"{p}: no trials (empty file or header only)")
+    header = list(header)
+    for c in _NEEDED:
+        if c not in header:
+            raise SteadyInputError(f"{p}: missing column {c!r}")
+    angle = next((c for c in _ANGLE if c in header), None)
+    if angle is None:
+        raise SteadyInputError(f"{p}: missing column 'beta_deg_cmd' (slip angle)")
+    if "sinkage_mm" in header:
+        zc, zsc, zscale = "sinkage_mm", "std_sinkage_mm", 1e-3
+    elif "sinkage_m" in header:
+        zc, zsc, zscale = "sinkage_m", "std_sinkage_m", 1.0
+    else:
+        raise SteadyInputError(f"{p}: missing column 'sinkage_mm' (or 'sinkage_m')")
+    if zsc not in header:
+        raise SteadyInputError(f"{p}: missing column {zsc!r}")
+    cols = list(_NEEDED) + [angle, zc, zsc]
+    opt = [c for c in ("avg_Vx_mm_s", "avg_Vry_mm_s") if c in header]
+    vals = {c: np.empty(len(rows)) for c in cols + opt}
+    for k, r in enumerate(rows):
+        line = k + 2
+        for c in cols + opt:
+            vals[c][k] = _number(r.get(c), c, line, str(p))
+    z = vals[zc] * zscale
+    # out-of-domain trials (slip angle, skid) may bury the wheel: only beyond its diameter
+    # twice over is a depth a unit error there; in the domain it must stay below the radius
+    big = np.nonzero(z >= 4.0 * wheel.radius_m)[0]
+    if big.size:
+        k = int(big[0])
+        raise SteadyInputError(
+            f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is far beyond the wheel radius "
+            f"{wheel.radius_m:g} m (millimetres given as metres?)")
+    if np.any(z < -0.005):
+        k = int(np.nonzero(z < -0.005)[0][0])
+        raise SteadyInputError(f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is negative")
+    for c in ("std_DP_N", "std_Fz_N", zsc):
+        if np.any(vals[c] < 0):
+            k = int(np.nonzero(vals[c] < 0)[0][0])
+            raise SteadyInputError(f"{p}: line {k + 2}: {c} is negative")
+    slip, beta = vals["slip"], vals[angle]
+    s = settings
+    reasons: dict[str, int] = {}
+    ok = np.ones(len(rows), bool)
+    for label, bad in ((f"slip angle above {s.max_slip_angle_deg:g} deg", np.abs(beta) > s.max_slip_angle_deg),
+                       (f"skid (slip below {s.min_slip:g})", slip < s.min_slip),
+                       (f"slip above {s.max_slip:g}", slip > s.max_slip)):
+        new = bad & ok
+        if new.any():
+            reasons[label] = int(new.sum())
+        ok &= ~bad
+    if not ok.any():
+        raise SteadyInputError(f"{p}: no trial inside the model's domain "
+                               f"({', '.join(f'{v} {k}' for k, v in reasons.items())})")
+    big = np.nonzero(ok & (z >= wheel.radius_m))[0]
+    if big.size:
+        k = int(big[0])
+        raise SteadyInputError(
+            f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is not below the wheel radius "
+            f"{wheel.radius_m:g} m (millimetres given as metres?)")
+    sl = np.maximum(slip[ok], 0.0)
+    key = np.round(sl, s.slip_level_decimals)
+    uniq = np.unique(key)
+    level = np.searchsorted(uniq, key)
+    level_slip = np.array([sl[level == j].mean() for j in range(len(uniq))])
+    V = vals["avg_Vx_mm_s"][ok] * 1e-3 if "avg_Vx_mm_s" in opt else np.full(ok.sum(), s.carriage_speed_m_s)
+    rim = (vals["avg_Vry_mm_s"][ok] * 1e-3 if "avg_Vry_mm_s" in opt
+           else V / np.maximum(1.0 - sl, 1e-3))
+    tr = Trials(row=np.nonzero(ok)[0], slip=sl, level=level, level_slip=level_slip,
+                drawbar_pull_N=vals["DP_N"][ok], normal_force_N=vals["Fz_N"][ok],
+                sinkage_m=z[ok], std_drawbar_pull_N=vals["std_DP_N"][ok],
+                std_normal_force_N=vals["std_Fz_N"][ok], std_sinkage_m=vals[zsc][ok] * zscale,
+                carriage_speed_m_s=V, rim_speed_m_s=rim)
+    if np.any(tr.normal_force_N <= 0):
+        k = int(tr.row[np.argmin(tr.normal_force_N)])
+        raise SteadyInputError(f"{p}: line {k + 2}: normal force Fz_N <= 0 in a rolling trial "
+                               "(+ up is the load the soil carries)")
+    rep = DomainReport(len(rows), int(ok.sum()), int((~ok).sum()), reasons,
+                       [(float(level_slip[j]), int((level == j).sum())) for j in range(len(uniq))])
+    return tr, rep
+
+
+# ---------------------------------------------------------------------------------------
+# the steady state of the model (Eqs. 4.9-4.11 through model.force_parts)
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ModelPoint:
+    """The parameters a steady solve needs: soil + contact, and an optional slip-sinkage form."""
+
+    soil: SoilParams
+    contact: ContactParams
+    form: str | None = None
+    form_value: float = 0.0
+
+    def values(self) -> dict:
+        d = {"kphi_prime": self.soil.kphi_prime, "phi_deg": self.soil.phi_deg,
+             "K_m": self.soil.K_m, "eta": self.contact.eta, "n": self.soil.n}
+        if self.form:
+            d[f"{self.form}.{ss.form(self.form).parameter}"] = self.form_value
+        return d
+
+
+def steady_state(trials: Trials, wheel: WheelParams, mp: ModelPoint, nodes: int = 16,
+                 grid_points: int = 160) -> dict:
+    """Model means for each trial at its own measured normal force (see module docstring).
+
+    Per slip level, F0z, F0x and the measured-sinkage map z_c + dz(z_c) are tabulated on a
+    contact-sinkage grid (one vectorised force_parts call) and inverted by interpolation.
+    """
+    n = len(trials)
+    out = {c: np.empty(n) for c in CHANNELS}
+    out["z_contact_m"] = np.empty(n)
+    z_top = 0.985 * wheel.radius_m / max(mp.contact.eta, 1.0)
+    zg = np.linspace(z_top / grid_points, z_top, grid_points)
+    for j, slip in enumerate(trials.level_slip):
+        sel = trials.level == j
+        fp = model.force_parts(zg, slip, wheel, mp.soil, mp.contact, nodes)
+        fz = np.maximum.accumulate(fp.normal_force_N)          # monotone for the inversion
+        zm = ss.measured_sinkage(mp.form, mp.form_value, zg, slip, wheel, mp.soil, mp.contact)
+        zm = np.maximum.accumulate(zm)
+        W = trials.normal_force_N[sel]
+        zc = np.interp(W, fz, zg, left=np.nan, right=np.nan)
+        out["z_contact_m"][sel] = zc
+        out["sinkage_m"][sel] = np.interp(zc, zg, zm)
+        out["drawbar_pull_N"][sel] = np.interp(zc, zg, fp.drawbar_pull_N)
+        zc_meas = np.interp(trials.sinkage_m[sel], zm, zg, left=0.0, right=np.nan)
+        out["normal_force_N"][sel] = np.interp(zc_meas, zg, fp.normal_force_N, left=0.0)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# fit
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Prior:
+    soil: SoilParams
+    contact: ContactParams
+    settings: SteadySettings
+
+
+@dataclass
+class FitResult:
+    point: ModelPoint
+    cost: float                            # sum of squared normalised residuals (incl. prior)
+    data_cost: float
+    n_eval: int
+    jac_corr: dict = field(default_factory=dict)   # correlations from the Jacobian
+
+
+@dataclass
+class Scale:
+    """Residual scales: the repeat scatter (floored)."""
+
+    sinkage_m: float
+    drawbar_pull_N: float
+
+
+def _unpack(x, prior: Prior, form: str | None) -> ModelPoint:
+    soil = replace(prior.soil, kphi_prime=float(math.exp(x[0])), phi_deg=float(x[1]),
+                   K_m=float(math.exp(x[2])))
+    contact = replace(prior.contact, eta=float(x[3]))
+    return ModelPoint(soil, contact, form, float(x[4]) if form else 0.0)
+
+
+def _pack(mp: ModelPoint) -> list:
+    x = [math.log(mp.soil.kphi_prime), mp.soil.phi_deg, math.log(mp.soil.K_m), mp.contact.eta]
+    return x + ([mp.form_value] if mp.form else [])
+
+
+def _prior_terms(x, prior: Prior, form: str | None) -> np.ndarray:
+    s = prior.settings
+    r = [(x[0] - math.log(prior.soil.kphi_prime)) / s.kphi_prior_sd_rel,
+         (x[1] - prior.soil.phi_deg) / s.phi_prior_sd_deg,
+         (x[2] - math.log(prior.soil.K_m)) / s.K_prior_sd_rel,
+         (x[3] - prior.contact.eta) / s.eta_prior_sd]
+    if form:
+        f = ss.form(form)
+        r.append((x[4] - f.prior_mean) / f.prior_sd)
+    return np.array(r)
+
+
+def fit_soil(trials: Trials, wheel: WheelParams, prior: Prior, scale: Scale,
+             form: str | None = None, start: ModelPoint | None = None) -> FitResult:
+    """Least squares on the trials' sinkage and drawbar pull (scaled by the repeat scatter)
+    plus the Gaussian prior; k'phi and K in logs; n stays as given."""
+    s = prior.settings
+    x0 = np.array(_pack(start if start is not None and start.form == form
+                        else ModelPoint(prior.soil, prior.contact, form,
+                                        ss.form(form).prior_mean if form else 0.0)), float)
+    lo = [math.log(1e-2), s.phi_bounds_deg[0], math.log(1e-4), s.eta_bounds[0]]
+    hi = [math.log(1e5), s.phi_bounds_deg[1], math.log(1.0), s.eta_bounds[1]]
+    if form:
+        f = ss.form(form)
+        lo.append(f.lower)
+        hi.append(f.upper)
+    lo, hi = np.array(lo), np.array(hi)
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    meas_z, meas_dp = trials.sinkage_m, trials.drawbar_pull_N
+    count = [0]
+
+    def data_res(x):
+        count[0] += 1
+        pred = steady_state(trials, wheel, _unpack(x, prior, form), s.nodes, s.grid_points)
+        rz = (pred["sinkage_m"] - meas_z) / scale.sinkage_m
+        rd = (pred["drawbar_pull_N"] - meas_dp) / scale.drawbar_pull_N
+        r = np.concatenate([rz, rd])
+        return np.where(np.isfinite(r), r, 1e3)
+
+    def res(x):
+        return np.concatenate([data_res(x), _prior_terms(x, prior, form)])
+
+    sol = optimize.least_squares(res, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
+                                 xtol=1e-9, ftol=1e-9, max_nfev=200)
+    mp = _unpack(sol.x, prior, form)
+    dr = data_res(sol.x)
+    names = ["kphi_prime", "phi_deg", "K_m", "eta"] + ([form] if form else [])
+    corr = {}
+    try:
+        cov = np.linalg.pinv(sol.jac.T @ sol.jac)
+        d = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        c = cov / np.outer(d, d)
+        corr = {f"{names[a]}~{names[b]}": float(c[a, b])
+                for a in range(len(names)) for b in range(a + 1, len(names))}
+    except np.linalg.LinAlgError:
+        pass
+    return FitResult(mp, float(np.sum(sol.fun ** 2)), float(np.sum(dr ** 2)), count[0], corr)
+
+
+# ---------------------------------------------------------------------------------------
+# scores: repeat scatter, interpolation baseline, leave-one-slip-level-out
+# ---------------------------------------------------------------------------------------
+def repeat_scatter(trials: Trials) -> dict:
+    """Pooled std over the repeats of each slip level, sqrt(mean of per-level variances)."""
+    out = {}
+    for c in CHANNELS:
+        v = [np.var(trials.measured(c)[trials.level == j], ddof=1)
+             for j in range(len(trials.level_slip)) if np.sum(trials.level == j) > 1]
+        out[c] = float(math.sqrt(np.mean(v))) if v else float("nan")
+    return out
+
+
+def residual_scale(trials: Trials, settings: SteadySettings) -> Scale:
+    rs = repeat_scatter(trials)
+    z = rs["sinkage_m"] if math.isfinite(rs["sinkage_m"]) else 0.0
+    d = rs["drawbar_pull_N"] if math.isfinite(rs["drawbar_pull_N"]) else 0.0
+    return Scale(max(z, settings.sinkage_floor_m), max(d, settings.force_floor_N))
+
+
+def level_means(trials: Trials, channel: str) -> np.ndarray:
+    return np.array([trials.measured(channel)[trials.level == j].mean()
+                     for j in range(len(trials.level_slip))])
+
+
+def interpolation_baseline(trials: Trials, extrapolate: bool = False) -> dict:
+    """Held-out prediction of each trial from the other slip levels' means (no physics).
+
+    Linear in slip between the neighbouring levels; beyond the first/last level the nearest
+    level's mean (``extrapolate``: the line through the two nearest levels instead).
+    """
+    L = len(trials.level_slip)
+    out = {c: np.empty(len(trials)) for c in CHANNELS}
+    for c in CHANNELS:
+        means = level_means(trials, c)
+        for j in range(L):
+            keep = np.arange(L) != j
+            xs, ys = trials.level_slip[keep], means[keep]
+            x = trials.level_slip[j]
+            if extrapolate and (x < xs[0] or x > xs[-1]) and len(xs) >= 2:
+                a, b = (0, 1) if x < xs[0] else (-2, -1)
+                v = ys[a] + (ys[b] - ys[a]) * (x - xs[a]) / (xs[b] - xs[a])
+            else:
+                v = np.interp(x, xs, ys)
+            out[c][trials.level == j] = v
+    return out
+
+
+def rms_error(pred: dict, trials: Trials) -> dict:
+    return {c: float(np.sqrt(np.nanmean((pred[c] - trials.measured(c)) ** 2))) for c in CHANNELS}
+
+
+def score(pred: dict, trials: Trials, scale: Scale) -> float:
+    """Selection score: mean squared normalised error of sinkage and drawbar pull."""
+    rz = (pred["sinkage_m"] - trials.sinkage_m) / scale.sinkage_m
+    rd = (pred["drawbar_pull_N"] - trials.drawbar_pull_N) / scale.drawbar_pull_N
+    r = np.concatenate([rz, rd])
+    return float(np.mean(np.where(np.isfinite(r), r, 1e3) ** 2))
+
+
+@dataclass
+class HeldOut:
+    pred: dict                             # held-out predictions, one per trial
+    chosen: list                           # per held-out level: chosen form (None = none)
+    inner_scores: list                     # per held-out level: {form: inner score}
+    fits: list                             # per held-out level: FitResult
+
+
+def _predict(trials, wheel, fit: FitResult, settings: SteadySettings) -> dict:
+    return steady_state(trials, wheel, fit.point, settings.nodes, settings.grid_points)
+
+
+def leave_one_level_out(trials: Trials, wheel: WheelParams, prior: Prior, scale: Scale,
+                        forms: list, start: dict | None = None, nested: bool = True,
+                        progress=None) -> HeldOut:
+    """Hold out each slip level in turn; fit on the others and predict it.
+
+    ``forms`` are the candidates (None = the declared model).  With one candidate the fit is
+    simply held out.  With several and ``nested``, the candidate is chosen INSIDE each outer
+    fold by an inner leave-one-level-out on the training levels only, so the held-out level
+    never influences the choice.
+    """
+    L = len(trials.level_slip)
+    pred = {c: np.full(len(trials), np.nan) for c in CHANNELS}
+    chosen, inner, fits = [], [], []
+    start = start or {}
+    for j in range(L):
+        train_mask = trials.level != j
+        train, test = trials.subset(train_mask), trials.subset(~train_mask)
+        scores = {}
+        if len(forms) > 1 and nested:
+            for f in forms:
+                ho = leave_one_level_out(train, wheel, prior, scale, [f], start, nested=False)
+                scores[f] = score(ho.pred, train, scale)
+            best = min(scores, key=scores.get)
+        else:
+            best = forms[0]
+        fit = fit_soil(train, wheel, prior, scale, best, start.get(best))
+        p = _predict(test, wheel, fit, prior.settings)
+        for c in CHANNELS:
+            pred[c][~train_mask] = p[c]
+        chosen.append(best)
+        inner.append(scores)
+        fits.append(fit)
+        if progress:
+            progress(f"  held out slip {trials.level_slip[j]:.3f}: form {best or 'none'}")
+    return HeldOut(pred, chosen, inner, fits)
+
+
+# ---------------------------------------------------------------------------------------
+# phi-K non-separability and window stds
+# ---------------------------------------------------------------------------------------
+def phi_K_profile(trials, wheel, prior: Prior, scale: Scale, best: FitResult,
+                  phis_deg) -> list:
+    """Profile of the fit over phi (phi fixed, the rest refitted): (phi, K, k'phi, data cost)."""
+    out = []
+    narrow = replace(prior.settings, phi_prior_sd_deg=1e-3)
+    for ph in phis_deg:
+        pr = Prior(replace(prior.soil, phi_deg=float(ph)), prior.contact, narrow)
+        st = replace(best.point, soil=replace(best.point.soil, phi_deg=float(ph)))
+        f = fit_soil(trials, wheel, pr, scale, best.point.form, st)
+        out.append((float(ph), f.point.soil.K_m, f.point.soil.kphi_prime, f.data_cost))
+    return out
+
+
+def window_std_prediction(trials: Trials, cfg: TestbedConfig, mp: ModelPoint,
+                          settings: SteadySettings, n_angles: int = 64) -> dict:
+    """Std of the drawbar pull and normal force the dynamic term predicts in each window.
+
+    The term A sin(omega t + Phi) (Eq. 4.17) adds dp G to each force (ERRATA 9); over a window
+    of many periods its std is |G| rms(A)/sqrt(2), with A of Eq. 4.21 (smooth wheel) or
+    Eqs. 5.3/5.7/5.8 (grousers, averaged over the wheel angle).
+    """
+    c = replace(cfg, soil=mp.soil, contact=mp.contact)
+    st = steady_state(trials, cfg.wheel, mp, settings.nodes, settings.grid_points)
+    out = {"drawbar_pull_N": np.empty(len(trials)), "normal_force_N": np.empty(len(trials)),
+           "amplitude_Pa": np.empty(len(trials))}
+    ang = np.linspace(0.0, 2 * np.pi, n_angles, endpoint=False)
+    for j, slip in enumerate(trials.level_slip):
+        sel = np.nonzero(trials.level == j)[0]
+        zc = st["z_contact_m"][sel]
+        fp = model.force_parts(zc, slip, cfg.wheel, mp.soil, mp.contact, settings.nodes)
+        a = model.dynamic_amplitude(zc[:, None], ang[None, :], c, slip=slip)
+        a_rms = np.sqrt(np.mean(np.asarray(a) ** 2, axis=-1))
+        out["amplitude_Pa"][sel] = a_rms
+        out["drawbar_pull_N"][sel] = np.abs(fp.gain_drawbar_m2) * a_rms / math.sqrt(2)
+        out["normal_force_N"][sel] = np.abs(fp.gain_normal_m2) * a_rms / math.sqrt(2)
+    return out

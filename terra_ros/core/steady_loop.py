@@ -1,0 +1,282 @@
+"""The whole steady-state loop of ``terra-ros steady``: data -> fits -> held-out scores.
+
+No I/O beyond reading the inputs; the command writes the report and the JSON.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import steady as st
+from . import steady_pressing as sp
+from . import slip_sinkage as ss
+
+
+@dataclass
+class LoopResult:
+    data: str
+    config: str
+    preset: st.SteadyPreset
+    trials: st.Trials
+    domain: st.DomainReport
+    pressing: dict | None
+    prior: st.Prior
+    scale: st.Scale
+    scatter: dict
+    baseline: dict
+    baseline_extrapolated: dict
+    full_fits: dict                       # form name ("none" for the declared model) -> FitResult
+    full_pred: dict                       # form -> steady_state on all trials
+    heldout_before: st.HeldOut
+    heldout_after: st.HeldOut
+    final_form: str | None
+    final_scores: dict                    # form -> LOSO score on all levels (selection of the final form)
+    phi_K: list
+    window: dict
+    alt: dict | None = None
+    timings: dict = field(default_factory=dict)
+
+
+def _name(form):
+    return form or "none"
+
+
+def pressing_section(preset: st.SteadyPreset, trials_csv: Path, trials: st.Trials,
+                     wheel=None) -> dict | None:
+    s, cfg = preset.settings, preset.cfg
+    if not s.pressing_csv:
+        return None
+    path = Path(s.pressing_csv)
+    if not path.is_absolute():
+        path = trials_csv.parent / path
+    wheel = wheel or cfg.wheel
+    data = sp.read_pressing(path)
+    g = cfg.soil.gamma_N_per_m3
+    plates = sp.fit_plates(data, g) if data.plates else None
+    wfit = sp.fit_pressed_wheel(data, wheel, g) if data.wheel else None
+    load = float(np.median(trials.normal_force_N[trials.level == 0]))
+    meas, meas_sd = sp.measured_pressed_sinkage(data, load) if data.wheel else (math.nan, math.nan)
+    pred_plate = (sp.static_sinkage_pressed(load, wheel, plates.kphi_prime, plates.n, g)
+                  if plates else math.nan)
+    pred_wheel = (sp.static_sinkage_pressed(load, wheel, wfit.kphi_prime, wfit.n, g)
+                  if wfit else math.nan)
+    return {"file": str(path), "data": data, "plates": plates, "wheel": wfit, "load_N": load,
+            "measured_static_sinkage_m": meas, "measured_static_sinkage_sd_m": meas_sd,
+            "plate_predicted_static_sinkage_m": pred_plate,
+            "wheel_fit_static_sinkage_m": pred_wheel,
+            "plate_prediction_error_rel": (pred_plate - meas) / meas if meas == meas else math.nan}
+
+
+def make_prior(preset: st.SteadyPreset, pressing: dict | None, wheel=None) -> st.Prior:
+    s, soil = preset.settings, preset.cfg.soil
+    for key, attr in (("n_from", "n"), ("kphi_prior_from", "kphi_prime")):
+        src = getattr(s, key)
+        if src == "preset":
+            continue
+        fit = (pressing or {}).get("wheel" if src == "wheel" else "plates")
+        if fit is None:
+            raise st.SteadyInputError(f"steady.{key}: {src} needs pressing data with a {src} test "
+                                      "(steady.pressing_csv)")
+        soil = replace(soil, **{attr: getattr(fit, attr)})
+    return st.Prior(soil, preset.cfg.contact, s)
+
+
+def _heldout_pair(trials, wheel, prior, scale, forms, progress):
+    before = st.leave_one_level_out(trials, wheel, prior, scale, [None], progress=None)
+    after = st.leave_one_level_out(trials, wheel, prior, scale, [None] + list(forms),
+                                   progress=progress)
+    return before, after
+
+
+def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
+             with_alt: bool = True) -> LoopResult:
+    import time
+
+    tt = {}
+    t0 = time.perf_counter()
+    preset = st.load_preset(preset_path)
+    cfg, s = preset.cfg, preset.settings
+    trials_csv = Path(trials_csv)
+    trials, domain = st.read_trials(trials_csv, cfg.wheel, s)
+    progress(f"trials: {domain.used} in domain, {domain.out_of_domain} out of domain "
+             f"({', '.join(f'{v} {k}' for k, v in domain.reasons.items()) or 'none'}); "
+             f"{len(trials.level_slip)} slip levels")
+    if len(trials.level_slip) < 3:
+        raise st.SteadyInputError(f"{trials_csv}: {len(trials.level_slip)} slip level(s) in the "
+                                  "domain: leave-one-slip-level-out needs at least 3")
+    pressing = pressing_section(preset, trials_csv, trials)
+    if pressing:
+        progress("pressing: plates k'phi %.1f n %.3f (b-scaling %s), wheel k'phi %.1f n %.3f"
+                 % (pressing["plates"].kphi_prime, pressing["plates"].n,
+                    "holds" if pressing["plates"].b_scaling_holds else "does not hold",
+                    pressing["wheel"].kphi_prime, pressing["wheel"].n)
+                 if pressing["plates"] and pressing["wheel"] else "pressing: partial data")
+    tt["read+pressing_s"] = time.perf_counter() - t0
+    prior = make_prior(preset, pressing)
+    scale = st.residual_scale(trials, s)
+    scatter = st.repeat_scatter(trials)
+    base = st.rms_error(st.interpolation_baseline(trials), trials)
+    base_x = st.rms_error(st.interpolation_baseline(trials, extrapolate=True), trials)
+    forms = list(s.forms)
+    t1 = time.perf_counter()
+    full_fits, full_pred = {}, {}
+    for f in [None] + forms:
+        full_fits[_name(f)] = st.fit_soil(trials, cfg.wheel, prior, scale, f)
+        full_pred[_name(f)] = st.steady_state(trials, cfg.wheel, full_fits[_name(f)].point,
+                                              s.nodes, s.grid_points)
+    progress("training fits (all levels): " + ", ".join(
+        f"{k} {v.data_cost:.0f}" for k, v in full_fits.items()))
+    tt["full_fits_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    progress("held out by slip level (before: declared model; after: form chosen in each fold)")
+    before, after = _heldout_pair(trials, cfg.wheel, prior, scale, forms, progress)
+    tt["heldout_s"] = time.perf_counter() - t1
+    # the final after-model: the same selection on all levels
+    t1 = time.perf_counter()
+    final_scores = {}
+    for f in [None] + forms:
+        ho = st.leave_one_level_out(trials, cfg.wheel, prior, scale, [f], nested=False)
+        final_scores[_name(f)] = st.score(ho.pred, trials, scale)
+    final = min(final_scores, key=final_scores.get)
+    final_form = None if final == "none" else final
+    tt["final_selection_s"] = time.perf_counter() - t1
+    progress(f"final form (LOSO on all levels): {final}")
+    best = full_fits[final]
+    phis = np.linspace(max(s.phi_bounds_deg[0], best.point.soil.phi_deg - 10),
+                       min(s.phi_bounds_deg[1], best.point.soil.phi_deg + 10), 5)
+    t1 = time.perf_counter()
+    prof = st.phi_K_profile(trials, cfg.wheel, prior, scale, best, phis)
+    tt["phi_K_s"] = time.perf_counter() - t1
+    window = {"measured": {"drawbar_pull_N": trials.std_drawbar_pull_N,
+                           "normal_force_N": trials.std_normal_force_N},
+              "predicted": st.window_std_prediction(trials, cfg, best.point, s),
+              "predicted_before": st.window_std_prediction(trials, cfg, full_fits["none"].point, s)}
+    res = LoopResult(str(trials_csv), str(preset_path), preset, trials, domain, pressing, prior,
+                     scale, scatter, base, base_x, full_fits, full_pred, before, after,
+                     final_form, final_scores, prof, window)
+    if with_alt and s.alt_radius_m > 0 and s.alt_width_m > 0:
+        t1 = time.perf_counter()
+        res.alt = alternative_geometry(res, trials_csv, progress)
+        tt["alt_geometry_s"] = time.perf_counter() - t1
+    tt["total_s"] = time.perf_counter() - t0
+    res.timings = tt
+    return res
+
+
+def alternative_geometry(res: LoopResult, trials_csv: Path, progress) -> dict:
+    """The other geometry: pressing, prior, full fits and held-out scores with the form chosen
+    on the preset's geometry (not re-selected)."""
+    s, cfg = res.preset.settings, res.preset.cfg
+    wheel = replace(cfg.wheel, radius_m=s.alt_radius_m, width_m=s.alt_width_m)
+    trials, _ = st.read_trials(trials_csv, wheel, s)
+    pressing = pressing_section(res.preset, trials_csv, trials, wheel)
+    prior = make_prior(res.preset, pressing, wheel)
+    out = {"radius_m": wheel.radius_m, "width_m": wheel.width_m, "pressing": pressing}
+    fits = {}
+    for f in [None, res.final_form] if res.final_form else [None]:
+        fits[_name(f)] = st.fit_soil(trials, wheel, prior, res.scale, f)
+    out["fits"] = fits
+    ho_b = st.leave_one_level_out(trials, wheel, prior, res.scale, [None])
+    ho_a = (st.leave_one_level_out(trials, wheel, prior, res.scale, [res.final_form])
+            if res.final_form else ho_b)
+    out["heldout_rms"] = {"before": st.rms_error(ho_b.pred, trials),
+                          "after": st.rms_error(ho_a.pred, trials)}
+    progress("other geometry r %.1f mm b %.1f mm: held-out sinkage before %.2f after %.2f mm"
+             % (wheel.radius_m * 1e3, wheel.width_m * 1e3,
+                out["heldout_rms"]["before"]["sinkage_m"] * 1e3,
+                out["heldout_rms"]["after"]["sinkage_m"] * 1e3))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# JSON summary (the schema of issue 11)
+# ---------------------------------------------------------------------------------------
+def _soil_dict(fit: st.FitResult) -> dict:
+    p = fit.point
+    return {"kphi_prime": p.soil.kphi_prime, "phi_deg": p.soil.phi_deg, "K_m": p.soil.K_m,
+            "eta": p.contact.eta, "n": p.soil.n}
+
+
+def summary(res: LoopResult) -> dict:
+    after_fit = res.full_fits[_name(res.final_form)]
+    effects = []
+    if res.final_form:
+        f = ss.form(res.final_form)
+        effects.append({"name": f"slip_sinkage.{f.name}", "kind": "sinkage",
+                        "parameters": {f.parameter: after_fit.point.form_value},
+                        "evidence": f"{f.evidence}; chosen by leave-one-slip-level-out "
+                                    f"(scores {', '.join(f'{k} {v:.2f}' for k, v in res.final_scores.items())})"})
+    chosen = [_name(c) for c in res.heldout_after.chosen]
+    out = {
+        "data": res.data, "config": res.config,
+        "domain": {"used": res.domain.used, "out_of_domain": res.domain.out_of_domain,
+                   "reasons": res.domain.reasons,
+                   "slip_levels": [{"slip": a, "trials": b} for a, b in res.domain.levels]},
+        "fit": {"before": _soil_dict(res.full_fits["none"]),
+                "after": dict(_soil_dict(after_fit), **({f"{res.final_form}.{ss.form(res.final_form).parameter}":
+                                                         after_fit.point.form_value} if res.final_form else {}))},
+        "effects": effects,
+        "heldout_rms": {"before": st.rms_error(res.heldout_before.pred, res.trials),
+                        "after": st.rms_error(res.heldout_after.pred, res.trials)},
+        "heldout_forms_chosen": {f"{x:.3f}": c for x, c in zip(res.trials.level_slip, chosen)},
+        "baseline_rms": res.baseline,
+        "baseline_rms_extrapolated": res.baseline_extrapolated,
+        "repeat_scatter": res.scatter,
+        "training_cost": {k: v.data_cost for k, v in res.full_fits.items()},
+        "phi_K": {"jacobian_correlation_before": res.full_fits["none"].jac_corr.get("phi_deg~K_m"),
+                  "jacobian_correlation_after": after_fit.jac_corr.get("phi_deg~K_m"),
+                  "profile": [{"phi_deg": a, "K_m": b, "kphi_prime": c, "data_cost": d}
+                              for a, b, c, d in res.phi_K]},
+        "window_std": window_summary(res),
+        "timings_s": res.timings,
+    }
+    if res.pressing:
+        pl, wf = res.pressing["plates"], res.pressing["wheel"]
+        out["pressing"] = {
+            "plates": None if pl is None else {
+                "kphi_prime": pl.kphi_prime, "n": pl.n, "cohesive_Pa": pl.cohesive_Pa,
+                "cohesion_asked": pl.cohesion_asked, "rms_log_error": pl.rms_rel,
+                "per_plate": {f"{d * 1e3:.0f}mm": v for d, v in sorted(pl.per_plate.items())},
+                "b_slope": pl.b_slope, "b_slope_se": pl.b_slope_se,
+                "b_slope_expected": pl.b_expected, "b_scaling_holds": pl.b_scaling_holds},
+            "wheel": None if wf is None else {"kphi_prime": wf.kphi_prime, "n": wf.n,
+                                               "rms_log_error": wf.rms_rel},
+            "static_sinkage": {k: res.pressing[k] for k in (
+                "load_N", "measured_static_sinkage_m", "measured_static_sinkage_sd_m",
+                "plate_predicted_static_sinkage_m", "wheel_fit_static_sinkage_m",
+                "plate_prediction_error_rel")}}
+    if res.alt:
+        out["other_geometry"] = {
+            "radius_m": res.alt["radius_m"], "width_m": res.alt["width_m"],
+            "fit": {k: _soil_dict(v) for k, v in res.alt["fits"].items()},
+            "heldout_rms": res.alt["heldout_rms"]}
+    return _finite(out)
+
+
+def window_summary(res: LoopResult) -> dict:
+    w = res.window
+    out = {}
+    for c in ("drawbar_pull_N", "normal_force_N"):
+        m, p = np.asarray(w["measured"][c]), np.asarray(w["predicted"][c])
+        out[c] = {"measured_min": float(m.min()), "measured_max": float(m.max()),
+                  "predicted_min": float(p.min()), "predicted_max": float(p.max()),
+                  "ratio_median": float(np.median(p / np.maximum(m, 1e-12))),
+                  "in_measured_range": bool(p.min() >= m.min() and p.max() <= m.max())}
+    return out
+
+
+def _finite(x):
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
