@@ -10,10 +10,12 @@ from terra_ros.core.config import (ConfigError, config_from_contract_yaml, confi
                                    config_to_dict, contract_config_dict, load_config)
 
 REPO = Path(__file__).resolve().parents[1]
-# testbed presets: the YAML files in config/ that describe a wheel (others are node params)
+# testbed presets: the YAML files in config/ that describe a wheel (others are node params;
+# a rover file, with a `body` section, is tested in test_rover.py)
 PRESETS = sorted(p for p in (REPO / "config").glob("*.yaml")
                  if isinstance(yaml.safe_load(p.read_text()), dict)
-                 and "wheel" in yaml.safe_load(p.read_text()))
+                 and "wheel" in yaml.safe_load(p.read_text())
+                 and "body" not in yaml.safe_load(p.read_text()))
 SMOOTH = REPO / "config" / "smooth_wheel.yaml"
 
 
