@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.yaml")),
     ],
     package_data={"terra_ros": ["data/*.yaml", "data/cmu_single_wheel/*.csv",
                                "data/cmu_single_wheel/LICENSE", "data/cmu_single_wheel/README.md"]},
@@ -39,6 +40,8 @@ setup(
             "terra-ros = terra_ros.cli:main",
             "wheel_sim = terra_ros.nodes.wheel_sim:main",
             "estimator = terra_ros.nodes.estimator:main",
+            "rover_sim = terra_ros.nodes.rover_sim:main",
+            "rover_estimator = terra_ros.nodes.rover_estimator:main",
         ],
     },
 )

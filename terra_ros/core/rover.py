@@ -28,6 +28,7 @@ import numpy as np
 from . import model
 from .config import SoilParams
 from .rover_config import GRAVITY_M_S2, RoverConfig, static_loads_N
+from .testbed import SimulationError
 
 #: slip grid of the force tables
 SLIP_MIN, SLIP_MAX, SLIP_STEP = -0.2, 0.96, 0.01
@@ -35,7 +36,7 @@ SLIP_MIN, SLIP_MAX, SLIP_STEP = -0.2, 0.96, 0.01
 Z_POINTS = 500
 
 
-class RoverSimulationError(RuntimeError):
+class RoverSimulationError(SimulationError):
     """The simulated rover left the model's domain (a wheel sank out of the tables)."""
 
 
@@ -153,7 +154,7 @@ class RoverSim:
             * cfg.drive.wheel_speed_rad_s
         self.t = 0.0
         self.x = 0.0
-        self.V = (1.0 - cfg.drive.initial_slip) * self.omega[0] * r
+        self.V = float((1.0 - cfg.drive.initial_slip) * self.omega[0] * r)
         self.angle = np.zeros(4)
         self.phase = self.rng.uniform(0, 2 * math.pi, 4)        # Phi of each wheel's ripple
         slip = 1.0 - self.V / (self.omega * r)
@@ -283,20 +284,28 @@ class SensorStreams:
     sinkage_m: np.ndarray                # (n, 4)
 
 
-def _due(t_s: np.ndarray, rate_Hz: float, dt: float) -> np.ndarray:
-    """Indices of the steps at which a sensor of ``rate_Hz`` samples (k / rate on the grid)."""
+def _due(t_s: np.ndarray, rate_Hz: float, dt: float, state: dict | None, key: str) -> np.ndarray:
+    """Indices of the steps at which a sensor of ``rate_Hz`` samples (tick k at k / rate).
+
+    ``state`` keeps the last tick of each sensor between blocks (a node samples block by
+    block); None samples the block on its own.
+    """
     tick = np.floor((t_s + 0.5 * dt) * rate_Hz + 1e-9)
-    first = np.r_[True, np.diff(tick) > 0]
-    return np.nonzero(first)[0]
+    prev = (state or {}).get(key, -1.0)
+    new = np.r_[tick[:1] > prev, np.diff(tick) > 0] if len(tick) else np.zeros(0, bool)
+    if state is not None and len(tick):
+        state[key] = float(tick[-1])
+    return np.nonzero(new)[0]
 
 
-def sensor_streams(cfg: RoverConfig, block: RoverBlock, rng: np.random.Generator) -> SensorStreams:
+def sensor_streams(cfg: RoverConfig, block: RoverBlock, rng: np.random.Generator,
+                   state: dict | None = None) -> SensorStreams:
     """Sample the block at the sensors' rates and add white noise (RoverSensorParams)."""
     s, dt = cfg.sensors, cfg.sim_step_s
-    j = _due(block.t_s, s.joint_rate_Hz, dt)
-    o = _due(block.t_s, s.odom_rate_Hz, dt)
-    m = _due(block.t_s, s.imu_rate_Hz, dt)
-    z = _due(block.t_s, s.sinkage_rate_Hz, dt)
+    j = _due(block.t_s, s.joint_rate_Hz, dt, state, "joint")
+    o = _due(block.t_s, s.odom_rate_Hz, dt, state, "odom")
+    m = _due(block.t_s, s.imu_rate_Hz, dt, state, "imu")
+    z = _due(block.t_s, s.sinkage_rate_Hz, dt, state, "sinkage")
     n4 = lambda idx, sd: rng.normal(0.0, sd, (len(idx), 4)) if sd > 0 else np.zeros((len(idx), 4))  # noqa: E731
     n1 = lambda idx, sd: rng.normal(0.0, sd, len(idx)) if sd > 0 else np.zeros(len(idx))  # noqa: E731
     return SensorStreams(
