@@ -25,6 +25,8 @@ steady:
   pressing_csv: pressing_tests.csv
   n_from: wheel
   kphi_prior_from: wheel
+  # k'phi prior width from the pressed wheel's repeat scatter (3 tests), not a free choice
+  kphi_prior_sd_from_pressing: true
   forms: [datum, linear, lyasko, shear]
   alt_radius_m: 0.058
   alt_width_m: 0.05

@@ -52,6 +52,7 @@ class SteadySettings:
     slip_level_decimals: int = 2           # trials whose slips round alike are one level
     carriage_speed_m_s: float = 0.01       # used when the CSV has no carriage-speed column
     kphi_prior_sd_rel: float = 0.5         # prior sd of ln k'phi
+    kphi_prior_sd_from_pressing: bool = False   # sd of ln k'phi from the pressed-wheel repeats
     phi_prior_sd_deg: float = 5.0
     K_prior_sd_rel: float = 0.5            # prior sd of ln K
     eta_prior_sd: float = 0.15
@@ -67,6 +68,7 @@ class SteadySettings:
     alt_width_m: float = 0.0
     nodes: int = 16                        # Gauss-Legendre nodes per sub-interval
     grid_points: int = 160                 # contact-sinkage grid of the steady solve
+    phi_profile_points: int = 5            # phi-K profile (0: none)
     geometry_note: str = ""
 
 
@@ -96,7 +98,10 @@ def load_preset(path: str | Path) -> SteadyPreset:
             if not isinstance(v, (list, tuple)):
                 raise ConfigError(f"{p}: steady.{k}: expected a list")
             v = tuple(v)
-        elif isinstance(d, bool) or isinstance(d, str):
+        elif isinstance(d, bool):
+            if not isinstance(v, bool):
+                raise ConfigError(f"{p}: steady.{k}: expected true/false, got {v!r}")
+        elif isinstance(d, str):
             v = str(v)
         elif isinstance(d, int):
             if not isinstance(v, int) or isinstance(v, bool):
@@ -343,7 +348,8 @@ class FitResult:
     cost: float                            # sum of squared normalised residuals (incl. prior)
     data_cost: float
     n_eval: int
-    jac_corr: dict = field(default_factory=dict)   # correlations from the Jacobian
+    jac_corr: dict = field(default_factory=dict)   # correlations from the Jacobian (with the
+    #                                                prior; "data:" keys from the data alone)
 
 
 @dataclass
@@ -414,14 +420,16 @@ def fit_soil(trials: Trials, wheel: WheelParams, prior: Prior, scale: Scale,
     dr = data_res(sol.x)
     names = ["kphi_prime", "phi_deg", "K_m", "eta"] + ([form] if form else [])
     corr = {}
-    try:
-        cov = np.linalg.pinv(sol.jac.T @ sol.jac)
+    nd = dr.size
+    for tag, J in (("", sol.jac), ("data:", sol.jac[:nd])):
+        try:
+            cov = np.linalg.pinv(J.T @ J)
+        except np.linalg.LinAlgError:
+            continue
         d = np.sqrt(np.maximum(np.diag(cov), 1e-300))
         c = cov / np.outer(d, d)
-        corr = {f"{names[a]}~{names[b]}": float(c[a, b])
-                for a in range(len(names)) for b in range(a + 1, len(names))}
-    except np.linalg.LinAlgError:
-        pass
+        corr.update({f"{tag}{names[a]}~{names[b]}": float(c[a, b])
+                     for a in range(len(names)) for b in range(a + 1, len(names))})
     return FitResult(mp, float(np.sum(sol.fun ** 2)), float(np.sum(dr ** 2)), count[0], corr)
 
 

@@ -63,7 +63,15 @@ def pressing_section(preset: st.SteadyPreset, trials_csv: Path, trials: st.Trial
                   if plates else math.nan)
     pred_wheel = (sp.static_sinkage_pressed(load, wheel, wfit.kphi_prime, wfit.n, g)
                   if wfit else math.nan)
-    return {"file": str(path), "data": data, "plates": plates, "wheel": wfit, "load_N": load,
+    # the pressed wheel's repeat scatter in sinkage at the load, as an uncertainty of k'phi:
+    # W ~ k'phi f(z), so sd(ln k'phi) = (d ln W / d ln z) sd(z)/z  (n and the geometry fixed)
+    sd_k = math.nan
+    if wfit and meas == meas and meas_sd > 0:
+        zz = np.array([meas * 0.99, meas * 1.01])
+        ww = sp.pressed_wheel_force(zz, wheel, wfit.kphi_prime, wfit.n, g)
+        slope = math.log(ww[1] / ww[0]) / math.log(zz[1] / zz[0])
+        sd_k = slope * meas_sd / meas
+    return {"file": str(path), "data": data, "kphi_sd_rel_from_repeats": sd_k, "plates": plates, "wheel": wfit, "load_N": load,
             "measured_static_sinkage_m": meas, "measured_static_sinkage_sd_m": meas_sd,
             "plate_predicted_static_sinkage_m": pred_plate,
             "wheel_fit_static_sinkage_m": pred_wheel,
@@ -81,6 +89,12 @@ def make_prior(preset: st.SteadyPreset, pressing: dict | None, wheel=None) -> st
             raise st.SteadyInputError(f"steady.{key}: {src} needs pressing data with a {src} test "
                                       "(steady.pressing_csv)")
         soil = replace(soil, **{attr: getattr(fit, attr)})
+    if s.kphi_prior_sd_from_pressing:
+        sd = (pressing or {}).get("kphi_sd_rel_from_repeats")
+        if sd is None or not math.isfinite(sd):
+            raise st.SteadyInputError("steady.kphi_prior_sd_from_pressing needs pressed-wheel "
+                                      "tests (at least two reaching the load)")
+        s = replace(s, kphi_prior_sd_rel=float(sd))
     return st.Prior(soil, preset.cfg.contact, s)
 
 
@@ -146,7 +160,8 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
     progress(f"final form (LOSO on all levels): {final}")
     best = full_fits[final]
     phis = np.linspace(max(s.phi_bounds_deg[0], best.point.soil.phi_deg - 10),
-                       min(s.phi_bounds_deg[1], best.point.soil.phi_deg + 10), 5)
+                       min(s.phi_bounds_deg[1], best.point.soil.phi_deg + 10),
+                       max(s.phi_profile_points, 0))
     t1 = time.perf_counter()
     prof = st.phi_K_profile(trials, cfg.wheel, prior, scale, best, phis)
     tt["phi_K_s"] = time.perf_counter() - t1
@@ -215,6 +230,12 @@ def summary(res: LoopResult) -> dict:
         "domain": {"used": res.domain.used, "out_of_domain": res.domain.out_of_domain,
                    "reasons": res.domain.reasons,
                    "slip_levels": [{"slip": a, "trials": b} for a, b in res.domain.levels]},
+        "prior": {"kphi_prime": res.prior.soil.kphi_prime,
+                  "kphi_sd_rel": res.prior.settings.kphi_prior_sd_rel,
+                  "phi_deg": res.prior.soil.phi_deg, "phi_sd_deg": res.prior.settings.phi_prior_sd_deg,
+                  "K_m": res.prior.soil.K_m, "K_sd_rel": res.prior.settings.K_prior_sd_rel,
+                  "eta": res.prior.contact.eta, "eta_sd": res.prior.settings.eta_prior_sd,
+                  "n": res.prior.soil.n},
         "fit": {"before": _soil_dict(res.full_fits["none"]),
                 "after": dict(_soil_dict(after_fit), **({f"{res.final_form}.{ss.form(res.final_form).parameter}":
                                                          after_fit.point.form_value} if res.final_form else {}))},
@@ -228,6 +249,11 @@ def summary(res: LoopResult) -> dict:
         "training_cost": {k: v.data_cost for k, v in res.full_fits.items()},
         "phi_K": {"jacobian_correlation_before": res.full_fits["none"].jac_corr.get("phi_deg~K_m"),
                   "jacobian_correlation_after": after_fit.jac_corr.get("phi_deg~K_m"),
+                  "data_correlation_before": res.full_fits["none"].jac_corr.get("data:phi_deg~K_m"),
+                  "data_correlation_after": after_fit.jac_corr.get("data:phi_deg~K_m"),
+                  "profile_correlation": (float(np.corrcoef([p[0] for p in res.phi_K],
+                                                            [p[1] for p in res.phi_K])[0, 1])
+                                          if len(res.phi_K) > 2 else None),
                   "profile": [{"phi_deg": a, "K_m": b, "kphi_prime": c, "data_cost": d}
                               for a, b, c, d in res.phi_K]},
         "window_std": window_summary(res),

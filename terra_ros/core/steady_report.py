@@ -189,6 +189,10 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
       + ". Leave-one-level-out scores on all levels (mean squared scaled error) that pick the "
       "final form: " + ", ".join(f"{k} {v:.2f}" for k, v in res.final_scores.items()) + ".\n")
     a(f"![training residuals]({fig_dir}/residuals.png)\n")
+    pz = s["prior"]
+    a(f"Prior: k'phi {pz['kphi_prime']:.1f} (sd of ln {pz['kphi_sd_rel']:.3f}), n {pz['n']:.3f} "
+      f"(fixed), phi {pz['phi_deg']:.1f} ± {pz['phi_sd_deg']:.1f} deg, K {pz['K_m'] * 1e3:.1f} mm "
+      f"(sd of ln {pz['K_sd_rel']:.2f}), eta {pz['eta']:.2f} ± {pz['eta_sd']:.2f}.\n")
     a("| parameter | before | after |\n|---|---|---|")
     fb, fa = s["fit"]["before"], s["fit"]["after"]
     for k in fa:
@@ -197,11 +201,17 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     for e in s["effects"]:
         a(f"Effect `{e['name']}` ({e['kind']}): {e['parameters']}; evidence: {e['evidence']}.\n")
     pk = s["phi_K"]
-    a("**phi–K:** there is no torque, so phi and K are not separable: correlation of the fitted "
-      f"phi and K (from the Jacobian) {pk['jacobian_correlation_before']:+.2f} before, "
-      f"{pk['jacobian_correlation_after']:+.2f} after. Profile (phi fixed, rest refitted): "
+    def _c(x):
+        return "–" if x is None else f"{x:+.2f}"
+
+    a("**phi–K:** there is no torque. Correlation of the fitted phi and K from the Jacobian: data "
+      f"alone {_c(pk['data_correlation_before'])} before, {_c(pk['data_correlation_after'])} "
+      f"after; with the prior {_c(pk['jacobian_correlation_before'])} / "
+      f"{_c(pk['jacobian_correlation_after'])}; along the profile {_c(pk['profile_correlation'])}. "
+      "Profile (phi fixed, the rest refitted): "
       + "; ".join(f"phi {p['phi_deg']:.1f} deg: K {p['K_m'] * 1e3:.1f} mm, k'phi {p['kphi_prime']:.0f}, "
-                  f"cost {p['data_cost']:.0f}" for p in pk["profile"]) + ".\n")
+                  f"cost {p['data_cost']:.0f}" for p in pk["profile"]) + ".\n"
+      if pk["profile"] else "No profile (steady.phi_profile_points 0).\n")
     if "pressing" in s:
         pr = s["pressing"]
         a("## Pressing tests\n")
