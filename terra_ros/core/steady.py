@@ -67,6 +67,7 @@ class SteadySettings:
     alt_radius_m: float = 0.0              # the other geometry (0: none)
     alt_width_m: float = 0.0
     nodes: int = 16                        # Gauss-Legendre nodes per sub-interval
+    workers: int = 2                       # processes for the held-out folds (1: none)
     grid_points: int = 160                 # contact-sinkage grid of the steady solve
     phi_profile_points: int = 5            # phi-K profile (0: none)
     geometry_note: str = ""
@@ -505,9 +506,37 @@ def _predict(trials, wheel, fit: FitResult, settings: SteadySettings) -> dict:
     return steady_state(trials, wheel, fit.point, settings.nodes, settings.grid_points)
 
 
+def heldout_fold(trials: Trials, j: int, wheel: WheelParams, prior: Prior, scale: Scale,
+                 forms: list, nested: bool = True) -> tuple:
+    """One outer fold: hold out slip level j, choose the form on the other levels (inner
+    leave-one-level-out when there are several candidates), fit, predict level j.
+
+    Returns (predictions for level j's trials, chosen form, inner scores, FitResult)."""
+    train_mask = trials.level != j
+    train, test = trials.subset(train_mask), trials.subset(~train_mask)
+    scores = {}
+    if len(forms) > 1 and nested:
+        for f in forms:
+            ho = leave_one_level_out(train, wheel, prior, scale, [f], nested=False)
+            scores[f] = score(ho.pred, train, scale)
+        best = min(scores, key=scores.get)
+    else:
+        best = forms[0]
+    fit = fit_soil(train, wheel, prior, scale, best)
+    return _predict(test, wheel, fit, prior.settings), best, scores, fit
+
+
+def assemble_heldout(trials: Trials, folds: list) -> HeldOut:
+    """Gather the outer folds' results (in level order) into one :class:`HeldOut`."""
+    pred = {c: np.full(len(trials), np.nan) for c in CHANNELS}
+    for j, (p, _, _, _) in enumerate(folds):
+        for c in CHANNELS:
+            pred[c][trials.level == j] = p[c]
+    return HeldOut(pred, [f[1] for f in folds], [f[2] for f in folds], [f[3] for f in folds])
+
+
 def leave_one_level_out(trials: Trials, wheel: WheelParams, prior: Prior, scale: Scale,
-                        forms: list, start: dict | None = None, nested: bool = True,
-                        progress=None) -> HeldOut:
+                        forms: list, nested: bool = True) -> HeldOut:
     """Hold out each slip level in turn; fit on the others and predict it.
 
     ``forms`` are the candidates (None = the declared model).  With one candidate the fit is
@@ -515,31 +544,8 @@ def leave_one_level_out(trials: Trials, wheel: WheelParams, prior: Prior, scale:
     fold by an inner leave-one-level-out on the training levels only, so the held-out level
     never influences the choice.
     """
-    L = len(trials.level_slip)
-    pred = {c: np.full(len(trials), np.nan) for c in CHANNELS}
-    chosen, inner, fits = [], [], []
-    start = start or {}
-    for j in range(L):
-        train_mask = trials.level != j
-        train, test = trials.subset(train_mask), trials.subset(~train_mask)
-        scores = {}
-        if len(forms) > 1 and nested:
-            for f in forms:
-                ho = leave_one_level_out(train, wheel, prior, scale, [f], start, nested=False)
-                scores[f] = score(ho.pred, train, scale)
-            best = min(scores, key=scores.get)
-        else:
-            best = forms[0]
-        fit = fit_soil(train, wheel, prior, scale, best, start.get(best))
-        p = _predict(test, wheel, fit, prior.settings)
-        for c in CHANNELS:
-            pred[c][~train_mask] = p[c]
-        chosen.append(best)
-        inner.append(scores)
-        fits.append(fit)
-        if progress:
-            progress(f"  held out slip {trials.level_slip[j]:.3f}: form {best or 'none'}")
-    return HeldOut(pred, chosen, inner, fits)
+    return assemble_heldout(trials, [heldout_fold(trials, j, wheel, prior, scale, forms, nested)
+                                     for j in range(len(trials.level_slip))])
 
 
 # ---------------------------------------------------------------------------------------

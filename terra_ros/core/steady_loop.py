@@ -5,6 +5,7 @@ No I/O beyond reading the inputs; the command writes the report and the JSON.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -37,6 +38,7 @@ class LoopResult:
     phi_K: list
     window: dict
     alt: dict | None = None
+    per_form_heldout: dict = field(default_factory=dict)   # form -> held-out RMS, form fixed
     timings: dict = field(default_factory=dict)
 
 
@@ -98,11 +100,40 @@ def make_prior(preset: st.SteadyPreset, pressing: dict | None, wheel=None) -> st
     return st.Prior(soil, preset.cfg.contact, s)
 
 
-def _heldout_pair(trials, wheel, prior, scale, forms, progress):
-    before = st.leave_one_level_out(trials, wheel, prior, scale, [None], progress=None)
-    after = st.leave_one_level_out(trials, wheel, prior, scale, [None] + list(forms),
-                                   progress=progress)
-    return before, after
+def _job(args):
+    """One unit of the held-out work (module level, so a worker process can run it)."""
+    kind, trials, wheel, prior, scale, forms, j = args
+    if kind == "fold":
+        return st.heldout_fold(trials, j, wheel, prior, scale, forms)
+    return st.leave_one_level_out(trials, wheel, prior, scale, forms, nested=False)
+
+
+def _map(jobs, workers: int):
+    if workers <= 1 or len(jobs) < 2:
+        return [_job(a) for a in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=workers,
+                             mp_context=multiprocessing.get_context("fork")) as ex:
+        return list(ex.map(_job, jobs))
+
+
+def heldout_work(trials, wheel, prior, scale, forms, workers, progress):
+    """Before (declared model held out), after (form chosen in each fold, nested) and every
+    candidate held out with its form fixed (the final selection on all levels), in parallel."""
+    cands = [None] + list(forms)
+    L = len(trials.level_slip)
+    jobs = [("fold", trials, wheel, prior, scale, cands, j) for j in range(L)]
+    jobs += [("fixed", trials, wheel, prior, scale, [f], None) for f in cands]
+    w = min(workers, os.cpu_count() or 1)
+    progress(f"  {len(jobs)} jobs ({L} nested folds x {len(cands)} candidates, {len(cands)} "
+             f"fixed-form runs) on {w} process(es)")
+    out = _map(jobs, w)
+    after = st.assemble_heldout(trials, out[:L])
+    for j, c in enumerate(after.chosen):
+        progress(f"  held out slip {trials.level_slip[j]:.3f}: form chosen in the fold {_name(c)}")
+    fixed = dict(zip([_name(f) for f in cands], out[L:]))
+    return fixed["none"], after, fixed
 
 
 def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
@@ -146,17 +177,14 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
     tt["full_fits_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     progress("held out by slip level (before: declared model; after: form chosen in each fold)")
-    before, after = _heldout_pair(trials, cfg.wheel, prior, scale, forms, progress)
+    before, after, fixed = heldout_work(trials, cfg.wheel, prior, scale, forms, s.workers,
+                                        progress)
     tt["heldout_s"] = time.perf_counter() - t1
-    # the final after-model: the same selection on all levels
-    t1 = time.perf_counter()
-    final_scores = {}
-    for f in [None] + forms:
-        ho = st.leave_one_level_out(trials, cfg.wheel, prior, scale, [f], nested=False)
-        final_scores[_name(f)] = st.score(ho.pred, trials, scale)
+    # the final after-model: the same selection, on all levels
+    final_scores = {k: st.score(v.pred, trials, scale) for k, v in fixed.items()}
+    per_form = {k: st.rms_error(v.pred, trials) for k, v in fixed.items()}
     final = min(final_scores, key=final_scores.get)
     final_form = None if final == "none" else final
-    tt["final_selection_s"] = time.perf_counter() - t1
     progress(f"final form (LOSO on all levels): {final}")
     best = full_fits[final]
     phis = np.linspace(max(s.phi_bounds_deg[0], best.point.soil.phi_deg - 10),
@@ -171,7 +199,7 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
               "predicted_before": st.window_std_prediction(trials, cfg, full_fits["none"].point, s)}
     res = LoopResult(str(trials_csv), str(preset_path), preset, trials, domain, pressing, prior,
                      scale, scatter, base, base_x, full_fits, full_pred, before, after,
-                     final_form, final_scores, prof, window)
+                     final_form, final_scores, prof, window, per_form_heldout=per_form)
     if with_alt and s.alt_radius_m > 0 and s.alt_width_m > 0:
         t1 = time.perf_counter()
         res.alt = alternative_geometry(res, trials_csv, progress)
@@ -243,6 +271,7 @@ def summary(res: LoopResult) -> dict:
         "heldout_rms": {"before": st.rms_error(res.heldout_before.pred, res.trials),
                         "after": st.rms_error(res.heldout_after.pred, res.trials)},
         "heldout_forms_chosen": {f"{x:.3f}": c for x, c in zip(res.trials.level_slip, chosen)},
+        "heldout_rms_each_form_diagnostic": res.per_form_heldout,
         "baseline_rms": res.baseline,
         "baseline_rms_extrapolated": res.baseline_extrapolated,
         "repeat_scatter": res.scatter,
@@ -256,6 +285,7 @@ def summary(res: LoopResult) -> dict:
                                           if len(res.phi_K) > 2 else None),
                   "profile": [{"phi_deg": a, "K_m": b, "kphi_prime": c, "data_cost": d}
                               for a, b, c, d in res.phi_K]},
+        "diagnosis_before": diagnosis(res),
         "window_std": window_summary(res),
         "timings_s": res.timings,
     }
@@ -280,6 +310,23 @@ def summary(res: LoopResult) -> dict:
             "fit": {k: _soil_dict(v) for k, v in res.alt["fits"].items()},
             "heldout_rms": res.alt["heldout_rms"]}
     return _finite(out)
+
+
+def diagnosis(res: LoopResult) -> dict:
+    """Training residuals (measured - declared model) against slip, load and sinkage:
+    Spearman correlations and the mean residual per slip level, per channel."""
+    from scipy import stats
+
+    tr, pred = res.trials, res.full_pred["none"]
+    out = {}
+    for c in st.CHANNELS:
+        r = tr.measured(c) - pred[c]
+        d = {"level_mean": [float(np.mean(r[tr.level == j])) for j in range(len(tr.level_slip))]}
+        for name, x in (("slip", tr.slip), ("load", tr.normal_force_N), ("sinkage", tr.sinkage_m)):
+            rho = stats.spearmanr(x, r).statistic if np.ptp(x) > 0 else float("nan")
+            d[f"spearman_{name}"] = float(rho)
+        out[c] = d
+    return out
 
 
 def window_summary(res: LoopResult) -> dict:
