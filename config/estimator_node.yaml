@@ -1,7 +1,8 @@
 # ROS 2 parameters of the estimator node (terra_ros.nodes.estimator):
 #   estimator --ros-args --params-file config/estimator_node.yaml
 # The filter's own tuning lives in estimator_params (config/estimator.yaml).
-estimator:
+# '/**' applies to any node name and namespace (-r __node:=sim1, -r __ns:=/fl).
+/**:
   ros__parameters:
     estimator_params: estimator.yaml   # a path, or a name in share/terra_ros/config; '' = defaults
     publish_rate_Hz: 20.0              # /terra/estimate/*, /terra/predicted/*, /terra/residual/*
@@ -13,5 +14,5 @@ estimator:
     early_buffer: 20000                # samples kept until /testbed/config arrives (DDS matches it in any order)
     drain_budget: 2000                 # queued measurement messages taken per executor callback
     qos_depth: 2000                    # history depth of the measurement subscriptions
-    diagnostics_name: terra_ros/estimator
+    diagnostics_name: ""               # '' = terra_ros + the node's full name (terra_ros/fl/estimator)
     use_sim_time: false                # true with a /clock source (wheel_sim publish_clock, bag --clock)

@@ -10,7 +10,8 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo", "demo", "steady")
+COMMANDS = ("sim", "record", "replay", "estimate", "analyze", "published", "baginfo", "demo", "steady",
+            "launch")
 
 
 class CommandError(Exception):

@@ -1,7 +1,6 @@
 """Test-wide settings: DDS stays on this machine, each test gets its own ROS domain."""
 from __future__ import annotations
 
-import itertools
 import os
 import sys
 from pathlib import Path
@@ -16,18 +15,37 @@ if str(REPO) not in sys.path:
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 90)
 
-_domains = itertools.count(0)
+
+def _take_domain(probe_s: float = 0.6):
+    """A domain no other process holds and no participant uses (terra_ros.nodes.domains)."""
+    from terra_ros.nodes import domains
+    return domains.acquire(probe_s=probe_s)
+
+
+# The session's default domain (for code that reads ROS_DOMAIN_ID without the fixture): held
+# for the whole run, released by the kernel when pytest exits.
+try:
+    _SESSION_DOMAIN = _take_domain()
+    os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN.domain_id)
+except ImportError:          # no rclpy (a core-only install): only the non-DDS tests run
+    _SESSION_DOMAIN = None
 
 
 @pytest.fixture
 def ros_domain(monkeypatch) -> int:
-    """A ROS_DOMAIN_ID of this test's own (set in os.environ for child processes)."""
-    domain = 1 + (os.getpid() + 7 * next(_domains)) % 100
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    """A ROS_DOMAIN_ID of this test's own (set in os.environ for child processes).
+
+    Host-wide lock per ID plus an empty-graph probe: another test run, a demo or anyone's
+    nodes on this host never share it.  Released when the test ends.
+    """
+    lease = _take_domain()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain
+    try:
+        yield lease.domain_id
+    finally:
+        lease.release()
 
 
 @pytest.fixture

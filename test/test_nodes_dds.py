@@ -160,10 +160,12 @@ def test_slip_and_load_changes_are_tracked_and_bad_parameters_rejected(ros_domai
         omega_before = latest_truth(m)["omega_rad_s"]
 
         # impossible values are rejected with the reason; nothing changes
-        for params, reason in (({"slip": 1.5}, "run.slip must be in [0, 1)"),
-                               ({"load_N": -3.0}, "rig.normal_load_N must be > 0"),
-                               ({"slip": float("nan")}, "slip must be finite"),
-                               ({"load_N": 1.0e6}, "cannot carry"),
+        # (outside the declared range rclpy refuses first, naming the range: issue 10 item 5)
+        for params, reason in (({"slip": 1.5}, "out of range"),
+                               ({"load_N": -3.0}, "out of range"),
+                               ({"slip": float("nan")}, "out of range"),
+                               ({"slip": 0.9999}, "out of range"),
+                               ({"load_N": 9.0e4}, "cannot carry"),
                                ({"eta": 0.5}, "eta cannot change while running"),
                                ({"slip": "fast"}, "slip must be a number")):
             (res,) = m.set_parameters("wheel_sim", params)

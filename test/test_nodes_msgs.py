@@ -120,7 +120,10 @@ def test_estimate_and_diagnostic_messages():
     (status,) = arr.status
     assert msgs.level_name(status.level) == "WARN" and status.message == "no data for 2.1 s"
     assert [(kv.key, kv.value) for kv in status.values] == [("resets", "1")]
-    assert msgs.estimate_topic("kphi_prime") == "/terra/estimate/kphi_prime"
+    assert msgs.estimate_topic("kphi_prime") == "terra/estimate/kphi_prime"
+    assert msgs.resolve(msgs.estimate_topic("kphi_prime"), "/fl") == "/fl/terra/estimate/kphi_prime"
+    assert msgs.resolve(msgs.WRENCH_TOPIC, "/") == "/wheel/wrench"
+    assert msgs.relative("/fl/wheel/sinkage", "/fl") == msgs.relative("/wheel/sinkage") == "wheel/sinkage"
 
 
 def test_config_resolution_and_help_detection(repo_root, tmp_path):

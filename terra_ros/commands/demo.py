@@ -10,7 +10,6 @@ on Ctrl-C.
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 import time
@@ -44,42 +43,28 @@ def add_parser(sub):
                         "to watch it converge; 0: the preset's value)")
     p.add_argument("--bag", metavar="BAG", help="replay this bag into the estimator instead")
     p.add_argument("--domain-id", type=int,
-                   help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one in 1-100)")
+                   help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one in 1-232)")
     p.add_argument("--log-dir", metavar="DIR", help="write the nodes' output to DIR/*.log")
     return p
 
 
 # -- domain ------------------------------------------------------------------------------------
-def _domain_busy(domain_id: int, wait_s: float = 0.7) -> bool:
-    """Any ROS node already on this domain (loopback discovery)?"""
-    import rclpy
-    from rclpy.node import Node
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    try:
-        node = Node("terra_demo_probe", context=ctx, start_parameter_services=False)
-        time.sleep(wait_s)
-        others = [n for n in node.get_node_names() if n != "terra_demo_probe"]
-        node.destroy_node()
-        return bool(others)
-    finally:
-        rclpy.shutdown(context=ctx)
-
-
-def pick_domain(requested: int | None) -> int:
+def pick_domain(requested: int | None):
+    """(domain ID, lease or None): the one asked for, else $ROS_DOMAIN_ID, else a free one
+    (host-wide lock + empty-graph probe, terra_ros.nodes.domains), held until the demo ends."""
+    from ..cli import CommandError
     if requested is not None:
         if not 0 <= requested <= 232:
-            from ..cli import CommandError
             raise CommandError(f"--domain-id must be in 0..232 (got {requested})")
-        return requested
+        return requested, None
     if os.environ.get("ROS_DOMAIN_ID", "").strip():
-        return int(os.environ["ROS_DOMAIN_ID"])
-    candidates = random.sample(range(1, 101), 6)
-    for d in candidates:
-        if not _domain_busy(d):
-            return d
-    return candidates[-1]
+        return int(os.environ["ROS_DOMAIN_ID"]), None
+    from ..nodes import domains
+    try:
+        lease = domains.acquire()
+    except domains.DomainError as exc:
+        raise CommandError(f"{exc}; give one with --domain-id") from None
+    return lease.domain_id, lease
 
 
 # -- table ---------------------------------------------------------------------------------------
@@ -175,7 +160,7 @@ def run(args) -> int:
         if args.rate * preset.run.sample_rate_Hz > MAX_SAMPLES_PER_S:
             raise CommandError(f"--rate {args.rate:g} at {preset.run.sample_rate_Hz:g} Hz is more "
                                f"than {MAX_SAMPLES_PER_S:.0e} samples per second")
-    domain = pick_domain(args.domain_id)
+    domain, lease = pick_domain(args.domain_id)
     env = local_env(domain)
     logs = []
 
@@ -220,6 +205,8 @@ def run(args) -> int:
             monitor.close()
         for f in logs:
             f.close()
+        if lease is not None:
+            lease.release()
 
 
 def _live(args, m, procs, truth_values) -> int:

@@ -64,12 +64,61 @@ def wants_help(argv: list[str]) -> bool:
     return "-h" in user or "--help" in user
 
 
+def _range_text(rng) -> str:
+    return "" if rng is None else f" (range {rng[0]:g} .. {rng[1]:g})"
+
+
 def usage(prog: str, summary: str, params_file: str, params: dict) -> str:
-    """``--help`` text of a node: how to pass parameters and what they are."""
-    rows = "\n".join(f"  {k:<20} {v[1]}" + ("" if v[0] is None else f" [{v[0]}]")
+    """``--help`` text of a node: how to pass parameters and what they are.
+
+    ``params`` maps a name to (default, description) or (default, description, (lo, hi)).
+    """
+    rows = "\n".join(f"  {k:<20} {v[1]}" + _range_text(v[2] if len(v) > 2 else None)
+                     + ("" if v[0] is None else f" [{v[0]}]")
                      for k, v in params.items())
     return (f"usage: {prog} [--ros-args -p NAME:=VALUE ... --params-file {params_file}]\n\n"
             f"{summary}\nParameters:\n{rows}")
+
+
+def describe(description: str, value=None, value_range=None, read_only: bool = False):
+    """A ParameterDescriptor with the description and, for numbers, the range.
+
+    ``value_range`` (lo, hi) becomes a FloatingPointRange for a float value and an
+    IntegerRange for an int value, so ``ros2 param describe`` shows the constraint and
+    ``ros2 param set`` outside it is refused by rclpy before the node sees it.  Floats keep
+    dynamic typing (``slip:=0`` in a params file is accepted and checked by the node).
+    """
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    ParameterType)
+
+    d = ParameterDescriptor(description=description, read_only=read_only,
+                            dynamic_typing=isinstance(value, float))
+    if value_range is not None and not isinstance(value, bool):
+        lo, hi = value_range
+        if isinstance(value, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                         step=0.0)]
+        elif isinstance(value, int):
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+            d.type = ParameterType.PARAMETER_INTEGER       # set_descriptor checks the type
+    return d
+
+
+def declare_with_ranges(node, params: dict) -> None:
+    """After the node checked its start values itself (with its own one-line reasons), put
+    the ranges of ``params`` (name -> (default, description, (lo, hi))) on the descriptors.
+
+    Declared first without a range so that an impossible start value gets the node's own
+    message (``run.slip must be in [0, 1)``) instead of rclpy's exception.
+    """
+    for name, spec in params.items():
+        if len(spec) < 3 or spec[2] is None or not node.has_parameter(name):
+            continue
+        value = node.get_parameter(name).value
+        lo, hi = spec[2]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+            continue          # an int given for a float (dynamic typing): the node checks it
+        node.set_descriptor(name, describe(spec[1], value, spec[2]))
 
 
 def node_main(make_node, prog: str, help_text: str, argv: list[str] | None = None) -> int:

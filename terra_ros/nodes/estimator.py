@@ -1,6 +1,10 @@
 """`estimator`: the online estimator (:mod:`terra_ros.core.estimator`) as a ROS 2 node.
 
-Subscribes to the contract measurement topics and ``/testbed/config`` (transient local),
+Names are relative (``wheel/wrench`` in, ``terra/estimate/...`` out): at the root namespace
+they are the contract's, under ``-r __ns:=/fl`` the wheel's own; ``/diagnostics`` stays global
+and the status name carries the namespace (``terra_ros/fl/estimator``).
+
+Subscribes to the contract measurement topics and ``testbed/config`` (transient local),
 pairs the four messages of a sample by identical header stamp (bounded buffer; unpaired
 messages are dropped and reported), feeds :meth:`OnlineEstimator.update` and publishes at
 ``publish_rate_Hz`` (node clock, so ``use_sim_time`` works):
@@ -24,7 +28,6 @@ import sys
 import time
 from collections import deque
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -36,21 +39,29 @@ from std_srvs.srv import Trigger
 
 from ..core.config import config_from_contract_yaml
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
-from . import msgs, node_main, resolve_config, usage
+from . import declare_with_ranges, describe, msgs, node_main, resolve_config, usage
+from .input_health import InputHealth, publishers_from_graph
 
+# name: (default, description[, (lo, hi) shown by `ros2 param describe`])
 PARAMS = {
     "estimator_params": ("estimator.yaml", "EstimatorParams YAML: a path or a name in "
                          "share/terra_ros/config ('' = built-in defaults)"),
-    "publish_rate_Hz": (20.0, "rate of /terra/estimate/*, predicted and residual [Hz]"),
-    "diagnostics_period_s": (0.5, "period of /diagnostics (steady clock) [s]"),
-    "topic_timeout_s": (2.0, "a measurement topic silent this long is reported [s]"),
-    "event_hold_s": (5.0, "how long a reset / unpaired messages stay reported [s]"),
-    "max_pending": (3000, "incomplete sample stamps kept while pairing"),
-    "pair_window_s": (2.0, "an incomplete stamp this far behind a complete one is dropped [s]"),
-    "early_buffer": (20000, "samples kept while /testbed/config has not arrived yet"),
-    "drain_budget": (2000, "queued measurement messages taken per executor callback"),
-    "qos_depth": (2000, "history depth of the measurement subscriptions"),
-    "diagnostics_name": ("terra_ros/estimator", "DiagnosticStatus.name"),
+    "publish_rate_Hz": (20.0, "rate of terra/estimate/*, predicted and residual [Hz]",
+                        (1e-3, 1000.0)),
+    "diagnostics_period_s": (0.5, "period of /diagnostics (steady clock) [s]", (1e-3, 3600.0)),
+    "topic_timeout_s": (2.0, "a measurement topic silent this long is reported [s]",
+                        (1e-3, 3600.0)),
+    "event_hold_s": (5.0, "how long a reset / unpaired messages stay reported [s]",
+                     (1e-3, 3600.0)),
+    "max_pending": (3000, "incomplete sample stamps kept while pairing", (1, 10**7)),
+    "pair_window_s": (2.0, "an incomplete stamp this far behind a complete one is dropped [s]",
+                      (1e-3, 3600.0)),
+    "early_buffer": (20000, "samples kept while testbed/config has not arrived yet", (1, 10**7)),
+    "drain_budget": (2000, "queued measurement messages taken per executor callback",
+                     (1, 10**6)),
+    "qos_depth": (2000, "history depth of the measurement subscriptions", (1, 100000)),
+    "diagnostics_name": ("", "DiagnosticStatus.name ('' = terra_ros + the node's full name: "
+                         "terra_ros/estimator, terra_ros/fl/estimator)"),
 }
 MSG_TYPES = (WrenchStamped, PointStamped, JointState, TwistStamped)
 _RANK = {"OK": 0, "WARN": 1, "ERROR": 2}
@@ -60,16 +71,16 @@ _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 class EstimatorNode(Node):
     def __init__(self):
         super().__init__("estimator")
-        for name, (default, descr) in PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=descr, dynamic_typing=isinstance(default, float)))
+        for name, (default, descr, *_) in PARAMS.items():
+            self.declare_parameter(name, default, describe(descr, default))
         p = {name: self.get_parameter(name).value for name in PARAMS}
         path = str(p["estimator_params"] or "")
         self.params = EstimatorParams.from_yaml(resolve_config(path)) if path else EstimatorParams()
         self.params_path = path
         self.topic_timeout = float(p["topic_timeout_s"])
         self.event_hold = float(p["event_hold_s"])
-        self.diag_name = str(p["diagnostics_name"])
+        self.diag_name = str(p["diagnostics_name"]) or "terra_ros" + self.get_fully_qualified_name()
+        self.config_topic = msgs.resolve(msgs.CONFIG_TOPIC, self.get_namespace())
         rate = float(p["publish_rate_Hz"])
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"publish_rate_Hz must be > 0 (got {rate!r})")
@@ -117,12 +128,17 @@ class EstimatorNode(Node):
         self.pub_pred_z = publisher(PointStamped, msgs.PREDICTED_SINKAGE_TOPIC)
         self.pub_res_w = publisher(WrenchStamped, msgs.RESIDUAL_WRENCH_TOPIC)
         self.pub_res_z = publisher(PointStamped, msgs.RESIDUAL_SINKAGE_TOPIC)
-        self.pub_diag = publisher(DiagnosticArray, "/diagnostics")
+        self.pub_diag = publisher(DiagnosticArray, msgs.DIAGNOSTICS_TOPIC)
+        self.topic_names = [sub.topic_name for sub in self.subs]     # resolved: /fl/wheel/wrench
+        # one source, one clock: several publishers or two clocks are named, not reset on
+        jump_s = float(getattr(self.params, "reset_jump_s", 1.0))
+        self.input_health = InputHealth(jump_ns=int(jump_s * 1e9), hold_s=self.event_hold)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.t_start = time.monotonic()
         self.create_timer(1.0 / rate, self._publish_estimate)
         self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        declare_with_ranges(self, PARAMS)
         self.get_logger().info(f"estimator up: params {path or '(defaults)'}, publishing at {rate:g} Hz")
 
     # -- input ----------------------------------------------------------------------------------
@@ -130,7 +146,7 @@ class EstimatorNode(Node):
         try:
             self._apply_config(msg.data)
         except Exception as exc:        # whatever a publisher sends, the node stays up
-            self.config_error = f"bad {msgs.CONFIG_TOPIC}: {exc}"
+            self.config_error = f"bad {self.config_topic}: {exc}"
             self.get_logger().error(self.config_error)
 
     def _apply_config(self, text: str) -> None:
@@ -150,7 +166,7 @@ class EstimatorNode(Node):
             self.get_logger().info(f"declared config changed: W = {cfg.rig.normal_load_N:g} N, "
                                    f"slip = {cfg.run.slip:g}")
             if wheel_changed:
-                self._note_reset(f"declared wheel changed ({msgs.CONFIG_TOPIC})")
+                self._note_reset(f"declared wheel changed ({self.config_topic})")
 
     def _make_cb(self, slot: int):
         def cb(msg):
@@ -203,6 +219,10 @@ class EstimatorNode(Node):
             vals = msgs.sample_values(*parts)
         except msgs.MessageError as exc:
             self._rejected(str(exc), "malformed message")
+            return
+        conflict = self.input_health.check(stamp_ns, time.monotonic())
+        if conflict is not None:
+            self._rejected(conflict, "input conflict")
             return
         if self.origin_ns is None:
             self.origin_ns = stamp_ns
@@ -279,14 +299,17 @@ class EstimatorNode(Node):
         """(level, message, key/values) of the node and the filter."""
         now = time.monotonic() if now is None else now
         problems: list[tuple[str, str]] = []
+        conflict = self.input_health.problem(now)
+        if conflict:
+            problems.append(("ERROR", conflict))
         if self.config_error:
             problems.append(("ERROR", self.config_error))
         elif self.est is None:
             problems.append(("ERROR" if self.n_before_config else "WARN",
-                             f"waiting for {msgs.CONFIG_TOPIC} ({len(self.early)} samples buffered"
+                             f"waiting for {self.config_topic} ({len(self.early)} samples buffered"
                              + (f", {self.n_before_config} dropped)" if self.n_before_config else ")")))
         silent = []
-        for topic, t in zip(msgs.MEASUREMENT_TOPICS, self.last_rx):
+        for topic, t in zip(self.topic_names, self.last_rx):
             age = (now - (self.t_start if t is None else t))
             if age > self.topic_timeout:
                 silent.append((topic, age, t is None))
@@ -325,7 +348,7 @@ class EstimatorNode(Node):
                   "unpaired_dropped": dropped, "unpaired_at_startup": self.pairer.startup_dropped,
                   "resets": self.n_resets,
                   "estimates_published": self.n_published}
-        for topic, n in zip(msgs.MEASUREMENT_TOPICS, self.n_received):
+        for topic, n in zip(self.topic_names, self.n_received):
             values["received " + topic] = n
         if self.phase_origin_ns is not None:
             values["phase_origin_stamp_ns"] = self.phase_origin_ns
@@ -342,6 +365,9 @@ class EstimatorNode(Node):
         # end) this steady timer still gets the last estimate out
         self._publish_estimate()
         try:
+            for topic in self.topic_names:         # who publishes each input (graph API)
+                self.input_health.set_publishers(
+                    topic, publishers_from_graph(self.get_publishers_info_by_topic(topic)))
             level, message, values = self.status()
         except Exception as exc:        # diagnostics must never take the node down
             level, message, values = "ERROR", f"diagnostics failed: {exc}", {}

@@ -81,9 +81,17 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def node_command(node: str, params: dict | None = None, params_file: str | None = None) -> list[str]:
-    """argv that runs ``terra_ros.nodes.<node>`` with ROS parameters."""
+def node_command(node: str, params: dict | None = None, params_file: str | None = None,
+                 namespace: str | None = None, name: str | None = None,
+                 remaps: dict | None = None) -> list[str]:
+    """argv that runs ``terra_ros.nodes.<node>`` with ROS parameters, namespace and remaps."""
     cmd = [sys.executable, "-m", f"terra_ros.nodes.{node}", "--ros-args"]
+    if name:
+        cmd += ["-r", f"__node:={name}"]
+    if namespace and msgs.normalize_namespace(namespace) != "/":
+        cmd += ["-r", f"__ns:={msgs.normalize_namespace(namespace)}"]
+    for a, b in (remaps or {}).items():
+        cmd += ["-r", f"{a}:={b}"]
     if params_file:
         cmd += ["--params-file", str(params_file)]
     for k, v in (params or {}).items():
@@ -92,11 +100,12 @@ def node_command(node: str, params: dict | None = None, params_file: str | None 
 
 
 def start_node(node: str, params: dict | None = None, env: dict | None = None,
-               params_file: str | None = None, log=None) -> subprocess.Popen:
+               params_file: str | None = None, log=None, namespace: str | None = None,
+               name: str | None = None) -> subprocess.Popen:
     """Start a node as its own process (own process group, so stop_process reaches it)."""
     out = log if log is not None else subprocess.DEVNULL
-    return subprocess.Popen(node_command(node, params, params_file), env=env, stdout=out,
-                            stderr=subprocess.STDOUT, start_new_session=True)
+    return subprocess.Popen(node_command(node, params, params_file, namespace, name), env=env,
+                            stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def stop_process(proc: subprocess.Popen | None, timeout: float = 5.0) -> int | None:
@@ -129,7 +138,8 @@ class Monitor:
     """Collects what the estimator and the simulator publish (thread-safe enough: appends)."""
 
     def __init__(self, domain_id: int | None = None, names=tuple(ESTIMATE_UNITS), history: int = 20000,
-                 use_sim_time: bool = False, name: str = "terra_monitor"):
+                 use_sim_time: bool = False, name: str = "terra_monitor", namespace: str = "/",
+                 estimator: str = "estimator"):
         if domain_id is None:
             domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
         # a monitoring tool for demos, tests and benchmarks: loopback discovery only
@@ -137,7 +147,11 @@ class Monitor:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(domain_id))
         overrides = [Parameter("use_sim_time", value=True)] if use_sim_time else []
-        self.node = Node(name, context=self.context, parameter_overrides=overrides)
+        # the monitor sits in the wheel's namespace: the relative names resolve like the nodes'
+        self.namespace = msgs.normalize_namespace(namespace)
+        self.node = Node(name, context=self.context, parameter_overrides=overrides,
+                         namespace=self.namespace)
+        self.diag_name = "terra_ros" + msgs.resolve(estimator, self.namespace)
         self.names = tuple(names)
         self.estimates: dict[str, deque] = {n: deque(maxlen=history) for n in self.names}
         self.truth: dict | None = None
@@ -149,7 +163,7 @@ class Monitor:
             self.node.create_subscription(Vector3Stamped, msgs.estimate_topic(n), self._est_cb(n), 100)
         self.node.create_subscription(String, msgs.TRUTH_TOPIC, self._on_truth, msgs.LATCHED)
         self.node.create_subscription(String, msgs.CONFIG_TOPIC, self._on_config, msgs.LATCHED)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.node.create_subscription(DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, self._on_diag, 50)
         self.node.create_subscription(WrenchStamped, msgs.RESIDUAL_WRENCH_TOPIC, self._on_residual, 100)
         self._pubs = None
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -185,7 +199,7 @@ class Monitor:
 
     def _on_diag(self, m: DiagnosticArray):
         for st in m.status:
-            if st.name.startswith("terra_ros/estimator"):
+            if st.name.startswith(self.diag_name):
                 self.diagnostics.append({"level": msgs.level_name(st.level), "message": st.message,
                                          "values": {kv.key: kv.value for kv in st.values},
                                          "wall": time.monotonic()})
@@ -235,7 +249,8 @@ class Monitor:
         """Set parameters on a running node; returns the list of SetParametersResult."""
         from rcl_interfaces.srv import SetParameters
 
-        client = self.node.create_client(SetParameters, f"/{node.lstrip('/')}/set_parameters")
+        client = self.node.create_client(SetParameters, msgs.resolve(node, self.namespace)
+                                         + "/set_parameters")
         try:
             req = SetParameters.Request()
             req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
@@ -244,7 +259,7 @@ class Monitor:
             self.node.destroy_client(client)
 
     def reset_estimator(self, node: str = "estimator", timeout: float = 10.0):
-        client = self.node.create_client(Trigger, f"/{node.lstrip('/')}/reset")
+        client = self.node.create_client(Trigger, msgs.resolve(node, self.namespace) + "/reset")
         try:
             return self._call(client, Trigger.Request(), timeout)
         finally:
@@ -301,7 +316,7 @@ class Rig:
 
     def __init__(self, domain_id: int, sim: dict | None = None, estimator: dict | None = None,
                  rate_factor: float = 1.0, publish_clock: bool | None = None, env: dict | None = None,
-                 log_dir=None, start_estimator: bool = True):
+                 log_dir=None, start_estimator: bool = True, namespace: str = "/"):
         self.domain_id = int(domain_id)
         clock = (rate_factor != 1.0) if publish_clock is None else bool(publish_clock)
         self.sim_params = {"rate_factor": rate_factor, "publish_clock": clock, **(sim or {})}
@@ -310,6 +325,7 @@ class Rig:
         self.env["ROS_DOMAIN_ID"] = str(self.domain_id)
         self.log_dir = log_dir
         self.start_estimator = start_estimator
+        self.namespace = msgs.normalize_namespace(namespace)
         self.sim: subprocess.Popen | None = None
         self.est: subprocess.Popen | None = None
         self.monitor: Monitor | None = None
@@ -324,10 +340,13 @@ class Rig:
 
     def start(self) -> "Rig":
         try:
-            self.monitor = Monitor(self.domain_id)
+            ns = self.namespace
+            self.monitor = Monitor(self.domain_id, namespace=ns)
             if self.start_estimator:
-                self.est = start_node("estimator", self.est_params, self.env, log=self._log("estimator"))
-            self.sim = start_node("wheel_sim", self.sim_params, self.env, log=self._log("wheel_sim"))
+                self.est = start_node("estimator", self.est_params, self.env,
+                                      log=self._log("estimator"), namespace=ns)
+            self.sim = start_node("wheel_sim", self.sim_params, self.env,
+                                  log=self._log("wheel_sim"), namespace=ns)
         except BaseException:
             self.close()
             raise
@@ -346,7 +365,8 @@ class Rig:
         """Stop the simulator and start a new one (its stamps start again: time jumps back)."""
         stop_process(self.sim)
         self.sim_params.update(params)
-        self.sim = start_node("wheel_sim", self.sim_params, self.env, log=self._log("wheel_sim2"))
+        self.sim = start_node("wheel_sim", self.sim_params, self.env, log=self._log("wheel_sim2"),
+                              namespace=self.namespace)
 
     def alive(self) -> bool:
         return all(p is None or p.poll() is None for p in (self.sim, self.est))

@@ -32,18 +32,24 @@ from geometry_msgs.msg import PointStamped, TwistStamped, Vector3Stamped, Wrench
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-WRENCH_TOPIC = "/wheel/wrench"
-SINKAGE_TOPIC = "/wheel/sinkage"
-JOINT_TOPIC = "/wheel/joint_states"
-CARRIAGE_TOPIC = "/testbed/carriage"
-CONFIG_TOPIC = "/testbed/config"
-TRUTH_TOPIC = "/sim/truth"
+# Relative names (CONTRACT.md "Several wheels"): at the root namespace they resolve to the
+# contract's /wheel/wrench ...; under a namespace (-r __ns:=/fl) to /fl/wheel/wrench ...
+WRENCH_TOPIC = "wheel/wrench"
+SINKAGE_TOPIC = "wheel/sinkage"
+JOINT_TOPIC = "wheel/joint_states"
+CARRIAGE_TOPIC = "testbed/carriage"
+CONFIG_TOPIC = "testbed/config"
+TRUTH_TOPIC = "sim/truth"
 MEASUREMENT_TOPICS = (WRENCH_TOPIC, SINKAGE_TOPIC, JOINT_TOPIC, CARRIAGE_TOPIC)
-ESTIMATE_PREFIX = "/terra/estimate/"
-PREDICTED_WRENCH_TOPIC = "/terra/predicted/wrench"
-PREDICTED_SINKAGE_TOPIC = "/terra/predicted/sinkage"
-RESIDUAL_WRENCH_TOPIC = "/terra/residual/wrench"
-RESIDUAL_SINKAGE_TOPIC = "/terra/residual/sinkage"
+ESTIMATE_PREFIX = "terra/estimate/"
+PREDICTED_WRENCH_TOPIC = "terra/predicted/wrench"
+PREDICTED_SINKAGE_TOPIC = "terra/predicted/sinkage"
+RESIDUAL_WRENCH_TOPIC = "terra/residual/wrench"
+RESIDUAL_SINKAGE_TOPIC = "terra/residual/sinkage"
+#: global on purpose: one /diagnostics for the whole robot (the status name carries the
+#: namespace), one /clock
+DIAGNOSTICS_TOPIC = "/diagnostics"
+CLOCK_TOPIC = "/clock"
 WHEEL_JOINT = "wheel"
 WHEEL_FRAME = "wheel"
 TESTBED_FRAME = "testbed"
@@ -56,6 +62,35 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 LEVEL_NAMES = {b"\x00": "OK", b"\x01": "WARN", b"\x02": "ERROR", b"\x03": "STALE"}
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
           "ERROR": DiagnosticStatus.ERROR, "STALE": DiagnosticStatus.STALE}
+
+
+# -- names ------------------------------------------------------------------------------------
+def normalize_namespace(namespace: str | None) -> str:
+    """'' / None / '/' -> '/', 'fl' / '/fl/' -> '/fl' (ROS namespace form)."""
+    ns = "/" + (namespace or "").strip().strip("/")
+    return ns
+
+
+def resolve(name: str, namespace: str | None = "/") -> str:
+    """The fully qualified form of a relative topic name under ``namespace``.
+
+    ``resolve("wheel/wrench", "/fl") == "/fl/wheel/wrench"``; at the root namespace the
+    contract's names come back unchanged (``/wheel/wrench``).  Absolute names stay as they are.
+    """
+    if name.startswith("/"):
+        return name
+    ns = normalize_namespace(namespace)
+    return (ns.rstrip("/") + "/" + name) if ns != "/" else "/" + name
+
+
+def relative(name: str, namespace: str | None = "/") -> str:
+    """A topic name given by a user (``/wheel/sinkage``, ``wheel/sinkage`` or
+    ``/fl/wheel/sinkage`` under /fl) in this package's relative form (``wheel/sinkage``)."""
+    name = name.strip()
+    ns = normalize_namespace(namespace)
+    if ns != "/" and name.startswith(ns + "/"):
+        name = name[len(ns) + 1:]
+    return name.lstrip("/")
 
 
 # -- time ---------------------------------------------------------------------------------

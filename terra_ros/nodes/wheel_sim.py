@@ -5,8 +5,15 @@ identical header stamps, ``/wheel/wrench``, ``/wheel/sinkage``, ``/wheel/joint_s
 ``/testbed/carriage``; ``/testbed/config`` (transient local) once and again whenever slip or
 load change; ground truth for tests on ``/sim/truth`` (transient local, YAML).
 
-Pacing: a steady-clock timer every ``batch_period_s`` publishes all samples that are due
-(``rate_factor`` x real time), each with its own stamp (sample k at k / sample_rate).
+Names are relative (``wheel/wrench`` ...): at the root namespace they are the contract's
+``/wheel/wrench`` ...; ``-r __ns:=/fl`` moves the wheel's whole set to ``/fl/wheel/wrench`` ...
+(``/clock`` stays global).
+
+Pacing: the testbed is computed ``batch_period_s`` (20 ms) at a time, but its samples go out
+at most a few samples apart: a steady-clock tick every ``publish_period_s`` (2 ms) publishes the
+samples that are due (``rate_factor`` x real time), each with its own stamp (sample k at
+k / sample_rate).  A depth-5 best-effort subscriber (``ros2 topic hz``) therefore never sees
+a burst of 20 (benchmarks/bench_pacing.py measures what that costs).
 With ``publish_clock`` the node is the clock source: stamps start at 0 and ``/clock``
 follows the last published sample, so consumers run with ``use_sim_time:=true`` at any
 ``rate_factor``.  Without it stamps are ``now() at start + k / sample_rate``.
@@ -36,27 +43,36 @@ from std_msgs.msg import String
 
 from ..core.config import ConfigError, config_to_dict, contract_config_dict, load_config, validate
 from ..core.testbed import SimulationError, VirtualTestbed, butterworth, static_sinkage
-from . import msgs, node_main, resolve_config, usage
+from . import declare_with_ranges, describe, msgs, node_main, resolve_config, usage
 
-# name: (default, description); None defaults come from the preset
+# name: (default, description[, (lo, hi) shown by `ros2 param describe`]); None defaults come
+# from the preset.  The node checks every value itself (one-line reasons); the ranges are what
+# rclpy enforces on `ros2 param set` while running.
 PARAMS = {
     "config": ("smooth_wheel.yaml", "preset YAML: a path, or a name in share/terra_ros/config"),
-    "load_N": (None, "normal load W [N] (default: preset); may change while running"),
-    "slip": (None, "slip ratio i in [0, 1) (default: preset); may change while running"),
-    "eta": (None, "rear sinkage ratio eta (default: preset)"),
+    "load_N": (None, "normal load W [N] (default: preset); may change while running",
+               (1e-3, 1e5)),
+    "slip": (None, "slip ratio i in [0, 1) (default: preset); may change while running",
+             (0.0, 0.999)),
+    "eta": (None, "rear sinkage ratio eta (default: preset)", (1e-3, 10.0)),
     "sensor_noise": (None, "sensor model: white noise + 5 Hz Butterworth (default: preset)"),
-    "seed": (0, "seed of the sensor noise"),
+    "seed": (0, "seed of the sensor noise", (0, 2**31 - 1)),
     "model": ("thesis", "'thesis' or 'augmented' (adds the effect found in the published data)"),
-    "sample_rate_Hz": (None, "sample rate [Hz] (default: preset, 1 kHz)"),
-    "rate_factor": (1.0, "simulated seconds per wall-clock second"),
+    "sample_rate_Hz": (None, "sample rate [Hz] (default: preset, 1 kHz)", (1.0, 1e5)),
+    "rate_factor": (1.0, "simulated seconds per wall-clock second", (1e-3, 1e3)),
     "publish_clock": (False, "publish /clock (stamps from 0): consumers use use_sim_time"),
-    "batch_period_s": (0.01, "wall-clock period of the publishing timer [s]"),
-    "truth_period_s": (1.0, "simulated time between /sim/truth messages [s]"),
-    "qos_depth": (2000, "history depth of the measurement publishers (resend window)"),
+    "batch_period_s": (0.02, "simulated block computed at a time [s]; its samples go out one "
+                       "per sample period (a depth-5 best-effort subscriber keeps up)", (1e-3, 1.0)),
+    "publish_period_s": (0.002, "wall-clock period of the publishing tick [s]: 0.002 = two "
+                         "samples a tick at 1 kHz, within a depth-5 best-effort queue",
+                         (1e-4, 1.0)),
+    "truth_period_s": (1.0, "simulated time between sim/truth messages [s]", (0.0, 3600.0)),
+    "qos_depth": (2000, "history depth of the measurement publishers (resend window)",
+                  (1, 100000)),
     "mute": ("", "fault injection: comma-separated measurement topics not published"),
-    "prior_kphi_prime": (0.0, "declared soil_prior k'phi (0: the preset's value)"),
-    "prior_phi_deg": (0.0, "declared soil_prior phi [deg] (0: the preset's value)"),
-    "prior_K_m": (0.0, "declared soil_prior K [m] (0: the preset's value)"),
+    "prior_kphi_prime": (0.0, "declared soil_prior k'phi (0: the preset's value)", (0.0, 1e5)),
+    "prior_phi_deg": (0.0, "declared soil_prior phi [deg] (0: the preset's value)", (0.0, 89.99)),
+    "prior_K_m": (0.0, "declared soil_prior K [m] (0: the preset's value)", (0.0, 10.0)),
 }
 MUTABLE = ("slip", "load_N", "rate_factor", "mute")
 #: simulated samples per wall-clock second (sample_rate_Hz x rate_factor) the node accepts:
@@ -85,12 +101,11 @@ class WheelSim(Node):
         defaults = {"load_N": preset.rig.normal_load_N, "slip": preset.run.slip,
                     "eta": preset.contact.eta, "sensor_noise": preset.sensor.enabled,
                     "sample_rate_Hz": preset.run.sample_rate_Hz}
-        for name, (default, descr) in PARAMS.items():
+        for name, (default, descr, *_) in PARAMS.items():
             if name != "config":
                 default = defaults.get(name, default)
                 # numbers accept ints too (``slip: 0`` in a params file); checked below
-                self.declare_parameter(name, default, ParameterDescriptor(
-                    description=descr, dynamic_typing=isinstance(default, float)))
+                self.declare_parameter(name, default, describe(descr, default))
         p = {name: self.get_parameter(name).value for name in PARAMS}
         cfg = preset.with_overrides(load_N=as_float(p["load_N"], "load_N"),
                                     slip=as_float(p["slip"], "slip"),
@@ -124,7 +139,8 @@ class WheelSim(Node):
         self.pubs = (self.pub_wrench, self.pub_sinkage, self.pub_joint, self.pub_carriage)
         self.pub_config = self.create_publisher(String, msgs.CONFIG_TOPIC, msgs.LATCHED)
         self.pub_truth = self.create_publisher(String, msgs.TRUTH_TOPIC, msgs.LATCHED)
-        self.pub_clock = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
+        self.pub_clock = (self.create_publisher(ClockMsg, msgs.CLOCK_TOPIC, 10)
+                          if self.publish_clock else None)
 
         self.stamp0_ns = 0 if self.publish_clock else self.get_clock().now().nanoseconds
         self.n_pub = 0                      # samples simulated so far (stamp index)
@@ -135,7 +151,10 @@ class WheelSim(Node):
         self._amp_min = math.inf
         self._amp_max = -math.inf
         self._next_truth = 0
-        self._last = None                   # last published block (for the truth message)
+        self._last = None                   # last computed block (for the truth message)
+        self._buf: list = []                # computed, not yet published sample messages
+        self._buf_pos = 0
+        self._next_clock = 0                # sample index of the next /clock message
         self.failed: str | None = None
         self._rebase()
         self.publish_config()
@@ -144,7 +163,13 @@ class WheelSim(Node):
         period = as_float(p["batch_period_s"], "batch_period_s")
         if not period > 0:
             raise ValueError(f"batch_period_s must be > 0 (got {period!r})")
-        self.timer = self.create_timer(period, self._tick, clock=steady)
+        self.block_period = period
+        tick = as_float(p["publish_period_s"], "publish_period_s")
+        if not 0 < tick <= period:
+            raise ValueError(f"publish_period_s must be in (0, batch_period_s = {period:g}] "
+                             f"(got {tick!r})")
+        self.timer = self.create_timer(tick, self._tick, clock=steady)
+        declare_with_ranges(self, PARAMS)
         self.get_logger().info(
             f"{cfg.name} ({self.preset_path}): W = {cfg.rig.normal_load_N:g} N, slip = {cfg.run.slip:g}, "
             f"eta = {cfg.contact.eta:g}, sensor = {cfg.sensor.enabled}, {self.rate:g} Hz x "
@@ -160,16 +185,19 @@ class WheelSim(Node):
                              f"samples per second, more than {MAX_SAMPLES_PER_S:.0e}")
         return v
 
-    @staticmethod
-    def _check_mute(value) -> frozenset:
+    def _check_mute(self, value) -> frozenset:
+        """Relative names of the muted topics; ``/wheel/sinkage``, ``wheel/sinkage`` and
+        (under /fl) ``/fl/wheel/sinkage`` all name the same topic."""
         if not isinstance(value, str):
             raise ValueError(f"mute must be a string of topic names (got {value!r})")
-        topics = frozenset(t.strip() for t in value.split(",") if t.strip())
-        unknown = topics - set(msgs.MEASUREMENT_TOPICS)
+        given = [t.strip() for t in value.split(",") if t.strip()]
+        ns = self.get_namespace()
+        unknown = [t for t in given if msgs.relative(t, ns) not in msgs.MEASUREMENT_TOPICS]
         if unknown:
+            names = ", ".join(msgs.resolve(t, ns) for t in msgs.MEASUREMENT_TOPICS)
             raise ValueError(f"mute: unknown topic(s) {', '.join(sorted(unknown))} "
-                             f"(measurement topics: {', '.join(msgs.MEASUREMENT_TOPICS)})")
-        return topics
+                             f"(measurement topics: {names})")
+        return frozenset(msgs.relative(t, ns) for t in given)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate first (nothing changes unless every parameter is acceptable), then apply."""
@@ -237,6 +265,7 @@ class WheelSim(Node):
         """Ground truth of the running simulation (for tests; never a measurement)."""
         tb = self.tb
         out = {"t_s": tb.t, "stamp_ns": self.stamp_ns(max(tb.n - 1, 0)),
+               "namespace": self.get_namespace(), "node": self.get_fully_qualified_name(),
                "slip": tb.slip, "load_N": tb.load, "omega_rad_s": float(tb.omega),
                "static_sinkage_m": float(tb.z_eq), "sample_rate_Hz": self.rate,
                "seed": self.seed, "preset": self.preset_path, "lagged_samples": self.lagged,
@@ -276,6 +305,37 @@ class WheelSim(Node):
             self._publish_truth()
             return None
 
+    def _compute(self, n: int) -> bool:
+        """Simulate the next ``n`` samples into the publishing buffer (False: it failed)."""
+        blk = self._advance(n)
+        if blk is None:
+            return False
+        k0 = self.n_pub + self._buffered()
+        stamps = [self.stamp_ns(k0 + k) for k in range(n)]
+        self._buf = self._buf[self._buf_pos:] + msgs.block_msgs(blk, stamps)
+        self._buf_pos = 0
+        self._last = blk
+        self._amp_sum += float(blk.amplitude_Pa.sum())
+        self._amp_n += len(blk)
+        self._amp_min = min(self._amp_min, float(blk.amplitude_Pa.min()))
+        self._amp_max = max(self._amp_max, float(blk.amplitude_Pa.max()))
+        if self.tb.t >= self._next_truth:
+            self._publish_truth()
+            self._next_truth = self.tb.t + self.truth_period
+        return True
+
+    def _buffered(self) -> int:
+        return len(self._buf) - self._buf_pos
+
+    def _skip(self, n: int) -> bool:
+        """Drop ``n`` samples (buffered first): a gap in the data, like a DAQ that lost them."""
+        drop = min(n, self._buffered())
+        self._buf_pos += drop
+        if n > drop and self._advance(n - drop) is None:
+            return False
+        self.n_pub += n
+        return True
+
     def _tick(self) -> None:
         if self.failed:
             return
@@ -285,40 +345,34 @@ class WheelSim(Node):
                 self.stamp0_ns = self.get_clock().now().nanoseconds
             self._rebase()
             return
-        due = int((time.monotonic() - self._wall0) * self.rate * self.rate_factor) - (self.n_pub - self._n0)
-        cap = max(1, int(5 * self.rate * self.rate_factor * self.timer.timer_period_ns * 1e-9))
+        per_s = self.rate * self.rate_factor
+        due = int((time.monotonic() - self._wall0) * per_s) - (self.n_pub - self._n0)
+        cap = max(1, int(5 * per_s * self.block_period))
         if due > cap:                  # fell behind (a starved CPU): do not burst
             skip = due - cap
             self.lagged += skip
             if self.publish_clock:     # we are the clock: simulated time just runs slower
-                self._wall0 += skip / (self.rate * self.rate_factor)
-            else:                      # stamps stay on the wall clock: a gap in the data,
-                if self._advance(skip) is None:     # like a DAQ that dropped samples
-                    return
-                self.n_pub += skip
+                self._wall0 += skip / per_s
+            elif not self._skip(skip):  # stamps stay on the wall clock: a gap in the data
+                return
             due = cap
         if due <= 0:
             return
-        blk = self._advance(due)
-        if blk is None:
+        block_n = max(1, int(round(self.block_period * self.rate)))
+        if self._buffered() < due and not self._compute(max(block_n, due - self._buffered())):
             return
-        stamps = [self.stamp_ns(self.n_pub + k) for k in range(due)]
         pubs = [(i, pub) for i, (topic, pub) in enumerate(zip(msgs.MEASUREMENT_TOPICS, self.pubs))
                 if topic not in self.muted]
-        for sample in msgs.block_msgs(blk, stamps):
+        end = self._buf_pos + due
+        for sample in self._buf[self._buf_pos:end]:
             for i, pub in pubs:
                 pub.publish(sample[i])
+        self._buf_pos = end
         self.n_pub += due
-        self._last = blk
-        self._amp_sum += float(blk.amplitude_Pa.sum())
-        self._amp_n += len(blk)
-        self._amp_min = min(self._amp_min, float(blk.amplitude_Pa.min()))
-        self._amp_max = max(self._amp_max, float(blk.amplitude_Pa.max()))
-        if self.pub_clock is not None:
-            self.pub_clock.publish(ClockMsg(clock=msgs.ns_to_stamp(stamps[-1])))
-        if self.tb.t >= self._next_truth:
-            self._publish_truth()
-            self._next_truth = self.tb.t + self.truth_period
+        if self.pub_clock is not None and self.n_pub >= self._next_clock:
+            # /clock once a block (20 ms), not per sample: the last published stamp
+            self.pub_clock.publish(ClockMsg(clock=self._buf[end - 1][0].header.stamp))
+            self._next_clock = self.n_pub + block_n
 
 
 HELP = usage("wheel_sim", "The virtual single-wheel testbed as a ROS 2 node (CONTRACT.md topics).",

@@ -1,0 +1,134 @@
+#!/usr/bin/env python3
+"""What a depth-5 best-effort subscriber (what `ros2 topic hz` uses) receives of wheel_sim's
+1 kHz wheel/wrench, and what the pacing costs the simulator in CPU (issue 10 item 4).
+
+For each publishing tick (``publish_period_s``; 0.02 = the old 20-sample bursts) a fresh
+wheel_sim runs on its own domain for ``--seconds``; a best-effort, depth-5 subscriber in this
+process counts what arrives, against the stamps published (1 per ms).  CPU is the simulator's
+utime + stime from /proc over the same window.  Run on an idle machine for real figures; the
+load average is printed with them.
+
+  .venv/bin/python benchmarks/bench_pacing.py --seconds 6 --ticks 0.02 0.005 0.002 0.001
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import rclpy                                                    # noqa: E402
+from geometry_msgs.msg import WrenchStamped                     # noqa: E402
+from rclpy.executors import SingleThreadedExecutor              # noqa: E402
+from rclpy.node import Node                                     # noqa: E402
+from rclpy.qos import qos_profile_sensor_data                   # noqa: E402
+
+from terra_ros.nodes import domains, msgs                       # noqa: E402
+from terra_ros.nodes.monitor import local_env, start_node, stop_process   # noqa: E402
+
+
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class Counter:
+    """Best-effort, depth-5 subscriber (rclpy's sensor-data profile) on wheel/wrench."""
+
+    def __init__(self, domain_id: int):
+        assert qos_profile_sensor_data.depth == 5
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = Node("pacing_counter", context=self.ctx)
+        self.stamps: list[int] = []
+        self.counting = False
+        self.node.create_subscription(WrenchStamped, msgs.WRENCH_TOPIC, self._cb,
+                                      qos_profile_sensor_data)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.th = threading.Thread(target=self._spin, daemon=True)
+        self.th.start()
+
+    def _spin(self):
+        try:
+            self.ex.spin()
+        except Exception:
+            pass
+
+    def _cb(self, m):
+        if self.counting:
+            self.stamps.append(msgs.stamp_to_ns(m.header.stamp))
+
+    def close(self):
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def share_received(stamps: list[int], rate_hz: float = 1000.0) -> tuple[float, int, int]:
+    """(received / published, received, published) between the first and last stamp seen."""
+    if len(stamps) < 2:
+        return 0.0, len(stamps), 0
+    published = int(round((max(stamps) - min(stamps)) * 1e-9 * rate_hz)) + 1
+    return len(set(stamps)) / published, len(set(stamps)), published
+
+
+def measure_share(domain_id: int, tick_s: float, seconds: float, warmup_s: float = 3.0,
+                  log=None) -> dict:
+    """Run one wheel_sim with ``publish_period_s = tick_s``; count what a depth-5 BE
+    subscriber gets over ``seconds`` (after ``warmup_s``); the simulator's CPU share."""
+    env = local_env(domain_id)
+    c = Counter(domain_id)
+    sim = start_node("wheel_sim", {"publish_period_s": tick_s, "batch_period_s": max(tick_s, 0.02),
+                                   "sensor_noise": True}, env, log=log)
+    try:
+        end = time.monotonic() + 60
+        while c.node.count_publishers(msgs.WRENCH_TOPIC) < 1 and time.monotonic() < end:
+            time.sleep(0.1)
+        time.sleep(warmup_s)
+        c.counting = True
+        t0, cpu0 = time.monotonic(), cpu_s(sim.pid)
+        time.sleep(seconds)
+        c.counting = False
+        wall, cpu = time.monotonic() - t0, cpu_s(sim.pid) - cpu0
+        share, got, published = share_received(c.stamps)
+        return {"tick_s": tick_s, "share": share, "received": got, "published": published,
+                "sim_cpu": cpu / wall}
+    finally:
+        stop_process(sim)
+        c.close()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--ticks", type=float, nargs="+", default=[0.02, 0.005, 0.002, 0.001])
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args(argv)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    rows = []
+    with domains.acquire() as lease:
+        for tick in args.ticks:
+            runs = [measure_share(lease.domain_id, tick, args.seconds) for _ in range(args.repeat)]
+            shares = [r["share"] for r in runs]
+            cpus = [r["sim_cpu"] for r in runs]
+            rows.append((tick, statistics.median(shares), min(shares), max(shares),
+                         statistics.median(cpus), runs[-1]))
+    base = next((r[4] for r in rows if r[0] == 0.02), None)
+    print(f"{'tick':>8} {'received (median, min-max)':>28} {'sim CPU':>9} {'vs 20 ms':>9}")
+    for tick, med, lo, hi, cpu, last in rows:
+        ratio = f"{cpu / base:.2f}x" if base else "-"
+        print(f"{tick * 1e3:6.1f}ms {100 * med:9.1f} % ({100 * lo:.1f}-{100 * hi:.1f}) "
+              f"{last['received']:>6}/{last['published']:<6} {100 * cpu:7.1f} % {ratio:>9}")
+    print(f"load average at end: {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
