@@ -20,6 +20,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rmw_fastrtps_cpp</exec_depend>
 
   <!-- Python dependencies, by rosdep key (rosdep/python.yaml); the last three are pip keys -->
