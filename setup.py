@@ -20,6 +20,8 @@ setup(
     install_requires=[
         "numpy", "scipy", "filterpy", "pyyaml", "matplotlib",
         "mcap", "mcap-ros2-support", "rosbags",
+        # the testbed's compiled RK4 loop (docs/speed.md); without it the Python loop runs
+        "numba",
     ],
     extras_require={
         # The ROS 2 Jazzy runtime from PyPI (real rclpy 7.1 + Fast DDS); on a ROS install

@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
 """Benchmark of the virtual testbed and the force model (prints figures; not a test).
 
-    .venv/bin/python benchmarks/bench_testbed.py            # 10 s runs, best of 5
+    .venv/bin/python benchmarks/bench_testbed.py            # 10 s runs, 5 repeats
     .venv/bin/python benchmarks/bench_testbed.py --duration 20 --repeat 3 --json
 
-For each preset: the real-time factor of a run at the preset's sample rate (1 kHz),
-including the force-table set-up (constructing the VirtualTestbed: static sinkage + tables)
-and excluding it (advance() only); then the time of one force evaluation with the model
-(scalar call and per state in a vectorised batch).  One process, BLAS threads pinned to 1.
-Best of ``--repeat`` (the least disturbed by other load on the machine), median in brackets.
+For each preset and each RK4 loop (``compiled``: terra_ros.core.testbed_kernel, numba;
+``python``: the reference loop; selected with TERRA_ROS_TESTBED_KERNEL), the real-time
+factor of a run at the preset's sample rate (1 kHz), excluding the force-table set-up
+(advance() only) and including it (constructing the VirtualTestbed: static sinkage +
+tables), as median (min-max) over ``--repeat`` runs, and the compiled/python ratio of the
+medians from the same run; then a cold run: a fresh process doing one run including the
+set-up (numba's compiled code loaded from its disk cache first, timed apart); then
+streaming in small blocks, and one force evaluation with the model.  One process per
+figure set, BLAS threads pinned to 1, one core.  The load average is printed: other load
+on the machine slows every figure, the ratios less so.
 """
 from __future__ import annotations
 
@@ -31,9 +36,22 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from terra_ros.core import model  # noqa: E402
+import subprocess  # noqa: E402
+
+from terra_ros.core import model, testbed_kernel  # noqa: E402
 from terra_ros.core.config import load_config  # noqa: E402
 from terra_ros.core.testbed import VirtualTestbed, static_sinkage  # noqa: E402
+
+LOOPS = ("compiled", "python")
+
+
+def _loop(name: str) -> None:
+    os.environ[testbed_kernel.ENV] = name
+
+
+def _mm(xs) -> str:
+    """median (min-max) of real-time factors."""
+    return f"{statistics.median(xs):6.0f}x ({min(xs):.0f}-{max(xs):.0f})"
 
 
 def _cases():
@@ -44,8 +62,10 @@ def _cases():
     return [smooth, grouser, clipped]
 
 
-def bench_run(cfg, duration_s: float, repeat: int) -> dict:
+def bench_run(cfg, duration_s: float, repeat: int, loop: str) -> dict:
+    _loop(loop)
     n = int(round(duration_s * cfg.run.sample_rate_Hz))
+    VirtualTestbed(cfg, seed=0).advance(10)          # numba's code loaded before timing
     setup, run = [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -57,7 +77,9 @@ def bench_run(cfg, duration_s: float, repeat: int) -> dict:
         run.append(t2 - t1)
     total = [a + b for a, b in zip(setup, run)]
     return {
-        "preset": cfg.name, "duration_s": duration_s, "samples": n,
+        "preset": cfg.name, "loop": loop, "duration_s": duration_s, "samples": n,
+        "rtf_excl": [duration_s / x for x in run], "rtf_incl": [duration_s / x for x in total],
+        "setup_ms": [1e3 * x for x in setup],
         "setup_s": min(setup), "run_s": min(run),
         "rtf_including_setup": duration_s / min(total),
         "rtf_excluding_setup": duration_s / min(run),
@@ -67,9 +89,44 @@ def bench_run(cfg, duration_s: float, repeat: int) -> dict:
     }
 
 
+_COLD = r"""
+import json, os, sys, time
+t0 = time.perf_counter()
+from terra_ros.core import testbed, testbed_kernel
+from terra_ros.core.config import load_config
+cfg = load_config(sys.argv[1])
+t1 = time.perf_counter()
+testbed_kernel.use_compiled()
+t2 = time.perf_counter()
+tb = testbed.VirtualTestbed(cfg, seed=0)
+t3 = time.perf_counter()
+tb.advance(int(round(float(sys.argv[2]) * cfg.run.sample_rate_Hz)))
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "kernel_load_s": t2 - t1, "setup_s": t3 - t2,
+                  "run_s": t4 - t3}))
+"""
+
+
+def bench_cold(preset: str, duration_s: float, repeat: int, loop: str) -> dict:
+    """A fresh process: import, kernel load, set-up and one run, each timed."""
+    env = dict(os.environ, **{testbed_kernel.ENV: loop})
+    res = []
+    for _ in range(repeat):
+        out = subprocess.run([sys.executable, "-c", _COLD, str(REPO / "config" / f"{preset}.yaml"),
+                              str(duration_s)], capture_output=True, text=True, env=env,
+                             cwd=REPO, check=True)
+        res.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    incl = [duration_s / (r["setup_s"] + r["run_s"]) for r in res]
+    return {"preset": preset, "loop": loop, "rtf_incl_setup": incl,
+            "setup_ms": [1e3 * r["setup_s"] for r in res],
+            "kernel_load_s": [r["kernel_load_s"] for r in res],
+            "import_s": [r["import_s"] for r in res]}
+
+
 def bench_stream(cfg, duration_s: float, block: int, repeat: int) -> dict:
     """advance() in small blocks, as the wheel_sim node does (10 ms timer at 1 kHz: 10)."""
     n = int(round(duration_s * cfg.run.sample_rate_Hz)) // block * block
+    VirtualTestbed(cfg, seed=0).advance(block)
     best = float("inf")
     for _ in range(repeat):
         tb = VirtualTestbed(cfg, seed=0)
@@ -77,7 +134,8 @@ def bench_stream(cfg, duration_s: float, block: int, repeat: int) -> dict:
         for _ in range(n // block):
             tb.advance(block)
         best = min(best, time.perf_counter() - t0)
-    return {"preset": cfg.name, "block": block, "rtf": n / cfg.run.sample_rate_Hz / best,
+    return {"preset": cfg.name, "loop": os.environ.get(testbed_kernel.ENV, "auto"),
+            "block": block, "rtf": n / cfg.run.sample_rate_Hz / best,
             "us_per_call": 1e6 * best / (n // block)}
 
 
@@ -120,28 +178,52 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object instead")
     args = ap.parse_args(argv)
     cases = _cases()
-    runs = [bench_run(cfg, args.duration, args.repeat) for cfg in cases]
+    load0 = os.getloadavg()
+    loops = [lp for lp in LOOPS if lp == "python" or testbed_kernel.use_compiled()]
+    runs = [bench_run(cfg, args.duration, args.repeat, lp) for cfg in cases for lp in loops]
+    cold = [bench_cold(p, args.duration, max(1, min(args.repeat, 3)), lp)
+            for p in ("smooth_wheel", "grouser_16x10") for lp in loops]
     forces = [bench_forces(cfg, args.repeat) for cfg in cases[:2]]
-    stream = [bench_stream(cfg, min(args.duration, 5.0), b, args.repeat)
-              for cfg in cases[:2] for b in (10, 100)]
-    if args.json:
-        print(json.dumps({"runs": runs, "stream": stream, "forces": forces,
-                          "load_average": os.getloadavg()[0]}, indent=1))
-        return 0
+    stream = []
+    for lp in loops:
+        _loop(lp)
+        stream += [bench_stream(cfg, min(args.duration, 5.0), b, args.repeat)
+                   for cfg in cases[:2] for b in (10, 100)]
     load = os.getloadavg()
-    print(f"virtual testbed, {args.duration:g} s at 1 kHz, best of {args.repeat} "
-          f"(median in brackets), one process; {os.cpu_count()} cores, load average "
-          f"{load[0]:.2f} when done (other load slows every figure)")
-    print(f"{'preset':<40} {'set-up':>9} {'run':>9} {'RTF incl. set-up':>20} {'RTF excl.':>16}")
+    if args.json:
+        print(json.dumps({"runs": runs, "cold": cold, "stream": stream, "forces": forces,
+                          "load_average": [load0[0], load[0]]}, indent=1))
+        return 0
+    print(f"virtual testbed, {args.duration:g} s at 1 kHz, median (min-max) of {args.repeat} "
+          f"runs, one process, one core; {os.cpu_count()} cores, load average "
+          f"{load0[0]:.2f} at the start, {load[0]:.2f} at the end")
+    print(f"{'preset':<38} {'loop':<9} {'set-up':>8} {'RTF excl. set-up':>22} "
+          f"{'RTF incl. set-up':>22}")
+    by = {(r["preset"], r["loop"]): r for r in runs}
     for r in runs:
-        print(f"{r['preset']:<40} {r['setup_s'] * 1e3:7.1f}ms {r['run_s'] * 1e3:7.1f}ms "
-              f"{r['rtf_including_setup']:9.0f}x ({r['rtf_including_setup_median']:4.0f}x) "
-              f"{r['rtf_excluding_setup']:7.0f}x ({r['rtf_excluding_setup_median']:4.0f}x)")
+        print(f"{r['preset']:<38} {r['loop']:<9} {statistics.median(r['setup_ms']):6.1f}ms "
+              f"{_mm(r['rtf_excl']):>22} {_mm(r['rtf_incl']):>22}")
+    if "compiled" in loops:
+        print("compiled / python, ratio of the medians (same run):")
+        for cfg in cases:
+            c, p = by[(cfg.name, "compiled")], by[(cfg.name, "python")]
+            print(f"  {cfg.name:<36} excl. set-up "
+                  f"{statistics.median(c['rtf_excl']) / statistics.median(p['rtf_excl']):5.1f}x"
+                  f"   incl. set-up "
+                  f"{statistics.median(c['rtf_incl']) / statistics.median(p['rtf_incl']):5.1f}x")
+    print()
+    print(f"cold: a fresh process, one {args.duration:g} s run including the set-up "
+          "(import and kernel load timed apart)")
+    for r in cold:
+        print(f"{r['preset']:<38} {r['loop']:<9} {statistics.median(r['setup_ms']):6.1f}ms "
+              f"{_mm(r['rtf_incl_setup']):>22}   kernel load "
+              f"{statistics.median(r['kernel_load_s']):.2f}s, import "
+              f"{statistics.median(r['import_s']):.2f}s")
     print()
     print("streaming: advance() in blocks (the wheel_sim node's 10 ms timer at 1 kHz = 10)")
     for r in stream:
-        print(f"{r['preset']:<40} blocks of {r['block']:>3}: {r['us_per_call']:7.0f}us per call "
-              f"{r['rtf']:7.0f}x")
+        print(f"{r['preset']:<38} {r['loop']:<9} blocks of {r['block']:>3}: "
+              f"{r['us_per_call']:7.0f}us per call {r['rtf']:7.0f}x")
     print()
     print("one force evaluation with the model (Eqs. 4.9-4.11, 48 Gauss-Legendre nodes)")
     print(f"{'preset':<40} {'wheel_forces scalar':>20} {'batch / state':>14} "

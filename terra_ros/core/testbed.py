@@ -15,7 +15,10 @@ read by linear interpolation inside a scalar RK4 loop.  The tables are exact mod
 """
 from __future__ import annotations
 
+import copy
 import math
+import os
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -23,7 +26,7 @@ from scipy import optimize
 
 # scipy.signal (sensor filter) is imported where used: it costs ~0.7 s of CLI start-up
 
-from . import model
+from . import model, testbed_kernel
 from .config import TestbedConfig, validate
 
 CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
@@ -32,6 +35,41 @@ CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
 Z_BAND = 1.5
 #: longest RK4 step [s]; coarser sample intervals are split into equal sub-steps
 MAX_STEP_S = 2e-3
+
+
+#: per-process memo of force tables and static sinkages (see _memo); entries kept
+CACHE_ENTRIES = 32
+CACHE_ENV = "TERRA_ROS_TESTBED_CACHE"
+_CACHE: OrderedDict = OrderedDict()
+
+
+def _memo(key, make):
+    """``make()`` once per key in this process (least recently used dropped first).
+
+    Tables and static sinkages are pure functions of (wheel, soil, contact, dynamic, slip,
+    load, table range): a re-simulation at the same operating point with other effects
+    (the analysis' candidates, the published loop's seeds) reuses them, bit for bit.
+    ``TERRA_ROS_TESTBED_CACHE=0`` turns the memo off (for the benchmarks' comparison).
+    """
+    if os.environ.get(CACHE_ENV, "1") == "0":
+        return make()
+    try:
+        val = _CACHE.pop(key)
+    except KeyError:
+        val = make()
+    _CACHE[key] = val
+    while len(_CACHE) > CACHE_ENTRIES:
+        _CACHE.popitem(last=False)
+    return val
+
+
+def _physics_key(cfg: TestbedConfig) -> str:
+    """What the force tables depend on (frozen dataclasses; repr keeps every float bit)."""
+    return repr((cfg.wheel, cfg.soil, cfg.contact, cfg.dynamic))
+
+
+def clear_cache() -> None:
+    _CACHE.clear()
 
 
 class SimulationError(RuntimeError):
@@ -128,21 +166,13 @@ class _Tables:
         z = np.linspace(0.0, z_top, nz)
         z[0] = 1e-12
         fp = model.force_parts(z, slip, cfg.wheel, cfg.soil, cfg.contact)
-        self.f0z = fp.normal_force_N.tolist()
-        self.f0x = fp.drawbar_pull_N.tolist()
-        self.t0 = fp.torque_Nm.tolist()
-        self.gz = fp.gain_normal_m2.tolist()
-        self.gx = fp.gain_drawbar_m2.tolist()
-        self.gt = fp.gain_torque_m3.tolist()
-        self.theta_f = fp.theta_f.tolist()
-        self.theta_r = fp.theta_r.tolist()
-        self.span = (fp.theta_f - fp.theta_r).tolist()               # theta_f - theta_r
         d = cfg.dynamic
         lc = model.contact_length(fp.theta_f, fp.theta_r, cfg.wheel.radius_m)
         amp = model.density_amplitude(lc, d, cfg.soil) if d.enabled else np.zeros_like(lc)
-        self.a_gamma = amp.tolist()
         self.amp_max = float(np.max(amp))
-        # numpy copies for the vectorised output step (the lists serve the scalar loop)
+        # the tables (the compiled loop and the vectorised output step read these arrays;
+        # the Python loop reads them as lists, see as_list)
+        self._lists: dict[str, list] = {}
         self.arrays = {"f0z": fp.normal_force_N, "f0x": fp.drawbar_pull_N, "t0": fp.torque_Nm,
                        "gz": fp.gain_normal_m2, "gx": fp.gain_drawbar_m2, "gt": fp.gain_torque_m3,
                        "a_gamma": amp, "theta_f": fp.theta_f, "span": fp.theta_f - fp.theta_r}
@@ -168,7 +198,7 @@ class _Tables:
             # k'g sigma_p_bar = k'g Q_c / c, stored per c
             q = d.kg_prime * np.cumsum(sp, axis=-1) / (1.0 + m)
             self.q_sums = np.moveaxis(q, -1, 0)                       # (c_max, NZG, NSEG)
-            self.q_flat = self.q_sums.ravel().tolist()
+            self.arrays["q_flat"] = self.q_sums.ravel()
             self.amp_max += d.kg_prime * float(np.max(sp))
         self.clip = bool(cfg.dynamic.clip_negative_stress)
         self.clip_u_max = 0.0
@@ -223,7 +253,27 @@ class _Tables:
                                      clip_negative_stress=True)
         corr = [np.asarray(c) - np.asarray(l) for c, l in zip(clipped, lin)]  # (Fz, DP, T)
         self.clip_corr = [c.reshape(self.NZC, self.NU) for c in corr]
-        self.clip_cz = corr[0].tolist()
+        self.arrays["clip_cz"] = np.ascontiguousarray(corr[0])
+        self._lists.pop("clip_cz", None)
+
+    def with_clip(self, u_max: float) -> "_Tables":
+        """A copy whose clipping table covers u_max (the tables are shared read-only)."""
+        def make():
+            new = copy.copy(self)
+            new.arrays = dict(self.arrays)
+            new._lists = dict(self._lists)
+            new._build_clip(u_max)
+            return new
+        out = _memo((self.key, "clip", u_max), make)
+        out.key = (self.key, "clip", u_max)
+        return out
+
+    def as_list(self, name: str) -> list:
+        """A table as a Python list (the scalar Python loop indexes lists fastest), built
+        once on first use."""
+        if name not in self._lists:
+            self._lists[name] = self.arrays[name].tolist()
+        return self._lists[name]
 
     def clip_correction(self, z, u):
         """C(z, u) for (Fz, DP, T), vectorised; zero for u >= 0 (bilinear on the grid)."""
@@ -241,6 +291,15 @@ class _Tables:
             b = c[i + 1, j] + fy * (c[i + 1, j + 1] - c[i + 1, j])
             out.append(a + fx * (b - a))
         return out
+
+
+def _tables(cfg: TestbedConfig, slip: float, z_top: float, nz: int = 4001,
+            clip_u_max: float = 0.0) -> _Tables:
+    """The force tables for an operating point, built once per process (_memo)."""
+    key = (_physics_key(cfg), float(slip), float(z_top), int(nz), float(clip_u_max))
+    tb = _memo(key, lambda: _Tables(cfg, slip, z_top, nz, clip_u_max))
+    tb.key = key
+    return tb
 
 
 class VirtualTestbed:
@@ -275,14 +334,16 @@ class VirtualTestbed:
 
     # -- operating point -------------------------------------------------------------------
     def _build_tables(self) -> None:
-        z_eq = static_sinkage(self.cfg, self.slip, self.load)
+        cfg, slip, load = self.cfg, self.slip, self.load
+        z_eq = _memo(("z_eq", repr((cfg.wheel, cfg.soil, cfg.contact)), slip, load),
+                     lambda: static_sinkage(cfg, slip, load))
         zgeo = 0.999 * self.cfg.wheel.radius_m / max(self.cfg.contact.eta, 1.0)
         # The tables span [0, z_top] with z_top a band above the larger of the static
         # sinkage and the present one; a state that leaves it re-tabulates over twice the
         # range (_retry_wider), so the band only sets the cost, never the result.
         z_top = min(zgeo, max(Z_BAND * z_eq, Z_BAND * self.z, 0.004))
         self.z_eq = z_eq
-        self.tables = _Tables(self.cfg, self.slip, z_top, clip_u_max=self._clip_u_max())
+        self.tables = _tables(self.cfg, self.slip, z_top, clip_u_max=self._clip_u_max())
 
     def _clip_u_max(self) -> float:
         old = getattr(self, "tables", None)
@@ -329,17 +390,66 @@ class VirtualTestbed:
             arg = ng * ang_half + phi0
         else:
             arg = self.phase_time + omega * hs * k + phi0
-        sin_arg = np.sin(arg).tolist()
+        sin_arr = np.sin(arg)
         smp = slice(0, 2 * n * m, 2 * m)
         scale = np.ones_like(k); extra = np.zeros_like(k); zoff = np.zeros_like(k)
         fric = []
+        fric_effects = []
         for e in self.effects:
             scale = scale * e.stress_scale(t_half, x_half, ang_half)
             extra = extra + e.extra_pressure_Pa(t_half, x_half, ang_half)
             zoff = zoff + e.sinkage_offset_m(t_half, x_half, ang_half)
             if getattr(e, "guide_friction", None) is not None:
                 fric.append(e.guide_friction)
+                fric_effects.append(e)
         has_fx = bool(self.effects)
+        laws = self._kernel_friction(fric_effects)
+        if tb.clip:
+            # the clipping table must cover the largest negative pressure of this block
+            need = (tb.amp_max + float(np.max(np.abs(extra)))) / max(float(np.min(scale)), 1e-6)
+            if need > tb.clip_u_max:
+                self.tables = tb = tb.with_clip(1.25 * need)
+        use_g = tb.grouser
+        psi_arr = np.mod(ang_half, tb.psi_period) if use_g else None
+        out_z = np.empty(n)
+        if laws is not False:
+            # the compiled loop (terra_ros.core.testbed_kernel): the same operations in the
+            # same order as the reference loop below, bit-identical results
+            z, v, status, z_bad = testbed_kernel.run_block(
+                self.z, self.v, n, m, hs, W, C, 1.0 / M, sin_arg=sin_arr, scale=scale,
+                extra=extra, zoff=zoff, laws=laws, has_fx=has_fx, tables=tb, psi=psi_arr,
+                out_z=out_z)
+            if status == testbed_kernel.OUT_OF_TABLE:
+                return self._retry_wider(n, z_bad)
+            if status == testbed_kernel.DIVERGED:
+                raise SimulationError("simulation diverged (sinkage is NaN)")
+        else:
+            z, v = self._integrate_reference(n, m, hs, W, C, M, sin_arr, scale, extra, zoff,
+                                             fric, has_fx, psi_arr, out_z)
+            if z is None:
+                return self._retry_wider(n, v)
+        return self._finish_block(n, out_z, z, v, W, omega, arg, smp, ang_half, scale, extra,
+                                  zoff, has_fx)
+
+    def _kernel_friction(self, fric_effects):
+        """Friction rows for the compiled loop, None without friction; False: Python loop."""
+        if not testbed_kernel.use_compiled():
+            return False
+        if not fric_effects:
+            return None
+        key = tuple(id(e) for e in fric_effects)
+        cached = getattr(self, "_laws_cache", None)
+        if cached is None or cached[0] != key:
+            laws = testbed_kernel.friction_table(fric_effects)
+            self._laws_cache = cached = (key, False if laws is None else laws)
+        return cached[1]
+
+    def _integrate_reference(self, n, m, hs, W, C, M, sin_arr, scale, extra, zoff, fric,
+                             has_fx, psi_arr, out_z):
+        """The reference RK4 loop in Python; (z, v) after the block, or (None, z_bad) when
+        the state left the force tables."""
+        tb = self.tables
+        sin_arg = sin_arr.tolist()
         scale_l, extra_l, zoff_l = scale.tolist(), extra.tolist(), zoff.tolist()
         if len(fric) > 1:          # several guide-friction laws act together
             def fric_fn(v_, f_, _laws=tuple(fric)):
@@ -348,24 +458,19 @@ class VirtualTestbed:
             fric_fn = fric[0] if fric else None
         clip = tb.clip
         if clip:
-            # the clipping table must cover the largest negative pressure of this block
-            need = (tb.amp_max + float(np.max(np.abs(extra)))) / max(float(np.min(scale)), 1e-6)
-            if need > tb.clip_u_max:
-                tb._build_clip(1.25 * need)
-            cz_flat, nu, inv_dzc, inv_du = tb.clip_cz, tb.NU, 1.0 / tb.dzc, 1.0 / tb.du
+            cz_flat, nu, inv_dzc, inv_du = tb.as_list("clip_cz"), tb.NU, 1.0 / tb.dzc, 1.0 / tb.du
             nu2 = tb.NU - 2
         use_g = tb.grouser
         if use_g:
             period = tb.psi_period
-            psi_l = np.mod(ang_half, period).tolist()
-            q_flat, nseg, nzg, c_max = tb.q_flat, tb.NSEG, tb.NZG, tb.c_max
+            psi_l = psi_arr.tolist()
+            q_flat, nseg, nzg, c_max = tb.as_list("q_flat"), tb.NSEG, tb.NZG, tb.c_max
             nseg1, inv_dd, inv_dtg = tb.NSEG - 1, 1.0 / tb.dd, 1.0 / tb.dtg
-            thf, spn = tb.theta_f, tb.span
-        f0z, gz, ag = tb.f0z, tb.gz, tb.a_gamma
+            thf, spn = tb.as_list("theta_f"), tb.as_list("span")
+        f0z, gz, ag = tb.as_list("f0z"), tb.as_list("gz"), tb.as_list("a_gamma")
         inv_dz = 1.0 / tb.dz
         nz1 = tb.nz - 1
         z, v = self.z, self.v
-        out_z = np.empty(n)
         inv_m = 1.0 / M
 
         def accel(zz, vv, h):
@@ -449,7 +554,15 @@ class VirtualTestbed:
                 if not (z == z):  # NaN guard
                     raise SimulationError("simulation diverged (sinkage is NaN)")
         except _OutOfTable as exc:
-            return self._retry_wider(n, exc.z)
+            return None, exc.z
+        return z, v
+
+    def _finish_block(self, n, out_z, z, v, W, omega, arg, smp, ang_half, scale, extra, zoff,
+                      has_fx) -> SampleBlock:
+        """Outputs at the sample states and the clock advanced past the block."""
+        cfg, tb, dt = self.cfg, self.tables, self.dt
+        ww = cfg.run.wheel_speed_rad_s
+        clip = tb.clip
         # outputs from the tables at the sample states (vectorised, same interpolation)
         ze = out_z + zoff[smp] if has_fx else out_z
         idx, fr, out_amp = tb.lookup(ze, ang_half[smp])
@@ -496,7 +609,7 @@ class VirtualTestbed:
                 f"sinkage {z_bad:.4g} m left the model's domain [0, {zgeo:.4g}) m "
                 "(eta*z beyond the wheel radius)")
         old = self.tables
-        self.tables = _Tables(self.cfg, self.slip, min(zgeo, 2 * old.z_top),
+        self.tables = _tables(self.cfg, self.slip, min(zgeo, 2 * old.z_top),
                               nz=min(2 * old.nz - 1, 16001), clip_u_max=old.clip_u_max)
         return self.advance(n)
 

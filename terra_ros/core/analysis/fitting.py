@@ -15,6 +15,9 @@ so the soil prior's weak regularisation and the information criterion see honest
 from __future__ import annotations
 
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -110,6 +113,22 @@ class BaseFamily(Family):
         return out
 
 
+#: simulations run side by side by Evaluator.predict_many (the testbed's compiled loop and
+#: numpy release the GIL); TERRA_ROS_ANALYSIS_THREADS overrides, 1 runs them one by one
+THREADS_ENV = "TERRA_ROS_ANALYSIS_THREADS"
+
+
+def simulation_threads() -> int:
+    raw = os.environ.get(THREADS_ENV, "").strip()
+    if raw:
+        try:
+            n = int(raw)
+        except ValueError:
+            raise ValueError(f"{THREADS_ENV} must be a whole number (got {raw!r})") from None
+        return max(1, n)
+    return max(1, min(2, os.cpu_count() or 1))
+
+
 class Evaluator:
     """Runs predictions for a :class:`RunData`; holds the train/held-out split and weights."""
 
@@ -136,6 +155,8 @@ class Evaluator:
         self.n_eff_test = data.effective_samples(int(self.test.sum()))
         self.progress = progress or (lambda msg: None)
         self.n_sims = 0
+        self._count_lock = threading.Lock()
+        self._pool = None
 
     # -- predictions ---------------------------------------------------------------------------
     def predict(self, families, thetas) -> dict | None:
@@ -144,7 +165,8 @@ class Evaluator:
         for fam, th in zip(families, thetas):
             cfg = fam.configure(cfg, th)
             effects += fam.effects(th)
-        self.n_sims += 1
+        with self._count_lock:
+            self.n_sims += 1
         k = self.data.decimation
         try:
             tb = VirtualTestbed(cfg, seed=None, effects=effects)
@@ -160,6 +182,16 @@ class Evaluator:
         if not all(np.all(np.isfinite(v)) for v in out.values()):
             return None
         return out
+
+    def predict_many(self, families, thetas_list) -> list:
+        """``predict`` for several parameter sets, in threads (same results as one by one:
+        each simulation is independent and deterministic)."""
+        n_thr = simulation_threads()
+        if n_thr == 1 or len(thetas_list) < 2:
+            return [self.predict(families, th) for th in thetas_list]
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=n_thr)
+        return list(self._pool.map(lambda th: self.predict(families, th), thetas_list))
 
     def residuals(self, pred) -> dict:
         return {ch: self.meas[ch] - pred[ch] for ch in CHANNELS}
@@ -188,6 +220,16 @@ class Evaluator:
 
     def columns(self, families, thetas, pred, which: list[int]) -> list[dict]:
         """Finite-difference columns d pred / d theta for the families with index in which."""
+        # the forward-difference simulations of every plain family, side by side
+        trials = []
+        for fi in which:
+            fam = families[fi]
+            if getattr(fam, "make_columns", None) is None:
+                for j in range(fam.n_params):
+                    th = [t.copy() for t in thetas]
+                    th[fi][j] += fam.step[j]
+                    trials.append(th)
+        forward = iter(self.predict_many(families, trials))
         cols = []
         for fi in which:
             fam = families[fi]
@@ -196,11 +238,11 @@ class Evaluator:
                 cols += custom(self, families, thetas, pred)
                 continue
             for j in range(fam.n_params):
-                th = [t.copy() for t in thetas]
                 h = fam.step[j]
-                th[fi][j] += h
-                p = self.predict(families, th)
-                if p is None:
+                p = next(forward)
+                if p is None:          # backward instead (the same arithmetic as before)
+                    th = [t.copy() for t in thetas]
+                    th[fi][j] += h
                     th[fi][j] -= 2 * h
                     h = -h
                     p = self.predict(families, th)

@@ -59,8 +59,10 @@ def _screen(ev, fams, thetas, pred, base_cols, cand):
     starts = getattr(cand, "start_points", None)
     if starts:
         best = None
-        for th_s in starts:
-            p_s = ev.predict(fams + [cand], thetas + [np.asarray(th_s, float)])
+        # the whole simulations at the start points run side by side
+        p_starts = ev.predict_many(fams + [cand],
+                                   [thetas + [np.asarray(th_s, float)] for th_s in starts])
+        for th_s, p_s in zip(starts, p_starts):
             if p_s is None:
                 continue
             out = _screen_at(ev, fams, thetas, p_s, base_cols, cand, np.asarray(th_s, float))
