@@ -17,6 +17,7 @@ simulation (what the thesis' model column is).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -82,8 +83,15 @@ class OperatingPoint:
         return dict(self.thesis_model)[ch]
 
     def config(self, duration_s: float = DURATION_S) -> TestbedConfig:
-        return load_config(REPO / self.preset).with_overrides(
+        return _preset(self.preset).with_overrides(
             load_N=self.load_N, slip=self.slip, eta=self.eta, duration_s=duration_s)
+
+
+@functools.lru_cache(maxsize=None)
+def _preset(rel: str) -> TestbedConfig:
+    """A preset read once per process (the config is frozen; YAML parsing was half the
+    cost of a simulation here)."""
+    return load_config(REPO / rel)
 
 
 def operating_points(tables=TABLES) -> list[OperatingPoint]:

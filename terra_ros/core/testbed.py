@@ -38,7 +38,7 @@ MAX_STEP_S = 2e-3
 
 
 #: per-process memo of force tables and static sinkages (see _memo); entries kept
-CACHE_ENTRIES = 32
+CACHE_ENTRIES = 64
 CACHE_ENV = "TERRA_ROS_TESTBED_CACHE"
 _CACHE: OrderedDict = OrderedDict()
 
@@ -109,9 +109,17 @@ class SampleBlock:
 
 
 def static_sinkage(cfg: TestbedConfig, slip: float | None = None, load_N: float | None = None) -> float:
-    """Sinkage at which the static vertical force equals the load, Fz0(z) = W [m]."""
+    """Sinkage at which the static vertical force equals the load, Fz0(z) = W [m].
+
+    Solved once per (wheel, soil, contact, slip, load) in a process (see _memo).
+    """
     slip = cfg.run.slip if slip is None else slip
     W = cfg.rig.normal_load_N if load_N is None else load_N
+    return _memo(("z_eq", repr((cfg.wheel, cfg.soil, cfg.contact)), float(slip), float(W)),
+                 lambda: _solve_static_sinkage(cfg, slip, W))
+
+
+def _solve_static_sinkage(cfg: TestbedConfig, slip: float, W: float) -> float:
     zmax = 0.999 * cfg.wheel.radius_m / max(cfg.contact.eta, 1.0)
 
     def f(z):
@@ -334,9 +342,7 @@ class VirtualTestbed:
 
     # -- operating point -------------------------------------------------------------------
     def _build_tables(self) -> None:
-        cfg, slip, load = self.cfg, self.slip, self.load
-        z_eq = _memo(("z_eq", repr((cfg.wheel, cfg.soil, cfg.contact)), slip, load),
-                     lambda: static_sinkage(cfg, slip, load))
+        z_eq = static_sinkage(self.cfg, self.slip, self.load)
         zgeo = 0.999 * self.cfg.wheel.radius_m / max(self.cfg.contact.eta, 1.0)
         # The tables span [0, z_top] with z_top a band above the larger of the static
         # sinkage and the present one; a state that leaves it re-tabulates over twice the
