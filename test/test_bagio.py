@@ -220,7 +220,8 @@ CASES = {
     "no_metadata": ("missing metadata.yaml",),
     "truncated": ("truncated or corrupt",),
     "corrupt_chunk": ("corrupt",),
-    "missing_topic": ("missing topic /wheel/sinkage",),
+    # /wheel/sinkage may be absent (a channel not measured, CONTRACT); joint states may not
+    "missing_topic": ("missing topic /wheel/joint_states",),
     "no_config": ("missing topic /testbed/config",),
     "wrong_type": ("/wheel/wrench", "geometry_msgs/msg/WrenchStamped"),
     "bad_config": ("/testbed/config", "soil_prior"),
@@ -250,7 +251,7 @@ def _make_case(name: str, good: Path, tmp: Path) -> Path:
             f.write_bytes(bytes(data))
         return p
     if name == "missing_topic":
-        _rewrite_without(good, p, skip_topic=bagio.SINKAGE)
+        _rewrite_without(good, p, skip_topic=bagio.JOINTS)
         return p
     if name == "no_config":
         _rewrite_without(good, p, skip_topic=bagio.CONFIG)

@@ -17,8 +17,7 @@ from terra_ros.core import model
 from terra_ros.core.config import (ConfigError, SoilParams, config_from_contract_yaml,
                                    contract_config_dict, load_config)
 from terra_ros.core.estimator import (ESTIMATE_UNITS, Estimate, EstimatorParams, OnlineEstimator,
-                                      Sample, UpdateResult, _Geometry, _Processing,
-                                      batch_force_parts)
+                                      Sample, UpdateResult, _Processing, soil_forces)
 from terra_ros.core.testbed import simulate
 
 
@@ -168,8 +167,8 @@ def test_batched_force_parts_match_the_model():
     phi = rng.uniform(20, 40, 5)
     K = rng.uniform(0.01, 0.06, 5)
     for z, slip in ((0.004, 0.1), (0.015, 0.5), (0.03, 0.9)):
-        geo = _Geometry(z, slip, cfg, EstimatorParams().quadrature_nodes)
-        got = np.array(batch_force_parts(geo, cfg, kphi, np.tan(np.radians(phi)), K))
+        got = np.array(soil_forces(np.full(5, z), slip, cfg, kphi, np.tan(np.radians(phi)), K,
+                                   np.full(5, cfg.contact.eta), EstimatorParams().quadrature_nodes))
         for k in range(5):
             soil = SoilParams(phi_deg=phi[k], K_m=K[k], kphi_prime=kphi[k])
             fp = model.force_parts(z, slip, cfg.wheel, soil, cfg.contact)

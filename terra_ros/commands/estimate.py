@@ -12,7 +12,10 @@ import math
 import sys
 import time
 
-from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, estimate_arrays
+import yaml
+
+from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, SourceError, estimate_arrays
+from ..core.samples import declared_channels
 
 #: the estimates printed and written (the ones with a unit in ESTIMATE_UNITS)
 NAMES = tuple(ESTIMATE_UNITS)
@@ -66,18 +69,35 @@ def run(args) -> int:
     if len(bag) < block_n:
         raise CommandError(f"{args.bag}: {len(bag)} samples are fewer than one filter update "
                            f"({block_n} samples at update_rate_Hz {params.update_rate_Hz:g})")
+    try:
+        channels = declared_channels(yaml.safe_load(bag.config_yaml))
+    except (ValueError, yaml.YAMLError) as exc:
+        raise CommandError(f"{args.bag}: {exc}") from None
     t0 = time.perf_counter()
-    final, history = estimate_arrays(bag.config, bag, params, progress=_Progress(not args.no_progress))
+    holder: list = []
+    try:
+        final, history = estimate_arrays(bag.config, bag, params, channels=channels,
+                                         progress=_Progress(not args.no_progress),
+                                         estimator_out=holder)
+    except SourceError as exc:          # too little measured: refused in one line
+        raise CommandError(f"{args.bag}: {exc}") from None
     wall = time.perf_counter() - t0
     if final is None:
         raise CommandError(f"{args.bag}: no sample was usable (all rejected: non-finite, "
                            "out of order, or outside the model's domain)")
     duration = float(bag.t_s[-1] - bag.t_s[0])
     rtf = duration / wall if wall > 0 else float("inf")
+    est = holder[0]
+    level, reason = est.health(now=est._last_sample_wall)
     out = {"estimates": {n: {"value": final.values[n][0], "std": final.values[n][1],
-                             "unit": ESTIMATE_UNITS[n]} for n in NAMES if n in final.values},
+                             "unit": ESTIMATE_UNITS[n],
+                             "observability": final.observability.get(n)}
+                         for n in NAMES if n in final.values},
            "duration_s": duration, "realtime_factor": rtf, "samples": len(bag),
-           "held": list(final.held), "t_s": final.t_s, "diagnostics": list(bag.diagnostics)}
+           "held": list(final.held), "t_s": final.t_s, "diagnostics": list(bag.diagnostics),
+           "health": {"level": level, "message": reason, "soil_changes": est.soil_changes,
+                      "channel_faults": dict(est.faults)},
+           "channels": list(final.channels), "not_measured": list(final.not_measured)}
     try:
         if args.csv:
             write_csv(history, args.csv)
@@ -92,7 +112,12 @@ def run(args) -> int:
         print(f"{args.bag}: {len(bag)} samples, {duration:.2f} s, "
               f"estimated at {rtf:.0f}x real time")
         for n, e in out["estimates"].items():
-            print(f"  {n:<14} {e['value']:12.5g} +- {e['std']:<10.3g} {e['unit']}")
+            ob = e["observability"]
+            ob = f"  (posterior/prior std {ob:.2g})" if ob is not None else ""
+            print(f"  {n:<14} {e['value']:12.5g} +- {e['std']:<10.3g} {e['unit']}{ob}")
+        print(f"  health: {level}: {reason}")
+        if final.not_measured:
+            print(f"  not measured: {', '.join(final.not_measured)}")
         if final.held:
             print(f"  held near prior (not separable at the slips in this bag): "
                   f"{', '.join(final.held)}")

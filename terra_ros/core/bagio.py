@@ -42,29 +42,29 @@ from .config import ConfigError, TestbedConfig, config_from_contract_yaml
 # ---------------------------------------------------------------------------------------
 # contract names
 # ---------------------------------------------------------------------------------------
-WRENCH = "/wheel/wrench"
-SINKAGE = "/wheel/sinkage"
-JOINTS = "/wheel/joint_states"
-CARRIAGE = "/testbed/carriage"
-CONFIG = "/testbed/config"
-SIM_TRUTH = "/sim/truth"
-SIM_SAMPLES = "/sim/samples"
+from . import samples as _samples
 
-MEASUREMENT_TOPICS: dict[str, str] = {
-    WRENCH: "geometry_msgs/msg/WrenchStamped",
-    SINKAGE: "geometry_msgs/msg/PointStamped",
-    JOINTS: "sensor_msgs/msg/JointState",
-    CARRIAGE: "geometry_msgs/msg/TwistStamped",
-}
-CONTRACT_TOPICS: dict[str, str] = {**MEASUREMENT_TOPICS, CONFIG: "std_msgs/msg/String"}
+# root-namespace forms of the contract names (one home: terra_ros.core.samples)
+WRENCH = _samples.root(_samples.WRENCH)
+SINKAGE = _samples.root(_samples.SINKAGE)
+JOINTS = _samples.root(_samples.JOINTS)
+CARRIAGE = _samples.root(_samples.CARRIAGE)
+CONFIG = _samples.root(_samples.CONFIG)
+SIM_TRUTH = _samples.root(_samples.SIM_TRUTH)
+SIM_SAMPLES = _samples.root(_samples.SIM_SAMPLES)
+
+MEASUREMENT_TOPICS: dict[str, str] = {_samples.root(t): m
+                                      for t, m in _samples.MEASUREMENT_TOPICS.items()}
+#: topics a source may leave out (CONTRACT "Channels not measured")
+OPTIONAL_TOPICS = tuple(_samples.root(t) for t in _samples.OPTIONAL_TOPICS)
+CONTRACT_TOPICS: dict[str, str] = {**MEASUREMENT_TOPICS, CONFIG: _samples.CONFIG_TYPE}
 SIM_TOPICS: dict[str, str] = {SIM_TRUTH: "std_msgs/msg/String",
                               SIM_SAMPLES: "std_msgs/msg/Float64MultiArray"}
-WHEEL_FRAME = "wheel"
-TESTBED_FRAME = "testbed"
-WHEEL_JOINT = "wheel"
+WHEEL_FRAME = _samples.WHEEL_FRAME
+TESTBED_FRAME = _samples.TESTBED_FRAME
+WHEEL_JOINT = _samples.WHEEL_JOINT
 
-MEASUREMENT_FIELDS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm",
-                      "wheel_angle_rad", "wheel_speed_rad_s", "carriage_speed_m_s")
+MEASUREMENT_FIELDS = _samples.MEASUREMENT_FIELDS
 TRUTH_FIELDS = ("amplitude_Pa", "omega_rad_s", "phase_arg_rad", "slip", "normal_load_N")
 
 # QoS depth offered for the 1 kHz measurement streams (a bag records what was offered).
@@ -236,7 +236,8 @@ def _stamps(t_s: np.ndarray, start_ns: int) -> np.ndarray:
 def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
               overwrite: bool = False, *, truth_samples: bool = True, truth_block: int = 100,
               start_ns: int = 0, compress: bool = True,
-              compression_level: int | None = None) -> Path:
+              compression_level: int | None = None, omit_topics=(),
+              topic_offset_ns: Mapping | None = None, topic_every: Mapping | None = None) -> Path:
     """Write a contract bag from a :class:`~terra_ros.core.testbed.SampleBlock`.
 
     ``declared`` is the /testbed/config document (usually
@@ -248,6 +249,10 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
     bag is only replaced (``overwrite=True``) once the new one is complete.  Chunks are
     zstd-compressed (rosbags' default level unless ``compression_level``, e.g. 19 for
     bundled bags).
+
+    Sources that measure less (CONTRACT "Channels not measured"): ``omit_topics`` leaves
+    optional topics out (``/wheel/sinkage``); ``topic_offset_ns`` / ``topic_every`` give a
+    topic its own clock (stamps shifted by an offset) and rate (every k-th sample).
     """
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
@@ -260,6 +265,9 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
             raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
     if not isinstance(declared, Mapping):
         raise BagError("write_bag: declared must be the /testbed/config mapping")
+    for t in omit_topics:
+        if t not in OPTIONAL_TOPICS:
+            raise BagError(f"write_bag: {t} is not an optional topic ({', '.join(OPTIONAL_TOPICS)})")
     ns = _stamps(block.t_s, start_ns)
     n = len(ns)
     cols = {}
@@ -274,7 +282,11 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
         raise BagError("write_bag: stamps beyond 2038 do not fit builtin_interfaces/Time.sec")
 
     tpls = _templates()
-    payload = {topic: _encode(tpl, sec, nsec, cols) for topic, tpl in tpls.items()}
+    payload = {}
+    for topic, tpl in tpls.items():
+        off = int((topic_offset_ns or {}).get(topic, 0))
+        payload[topic] = (_encode(tpl, sec, nsec, cols) if not off else
+                          _encode(tpl, (ns + off) // 1_000_000_000, (ns + off) % 1_000_000_000, cols))
     sizes = {topic: len(tpl.data) for topic, tpl in tpls.items()}
 
     ts = typestore()
@@ -304,7 +316,8 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
                 from rosbags.rosbag2 import storage_mcap
                 writer.storage.compressor = partial(storage_mcap.zstd.compress,
                                                     level=int(compression_level))
-            _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples)
+            _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples,
+                            omit_topics, topic_offset_ns or {}, topic_every or {})
         except BaseException:
             writer.abort()
             raise
@@ -322,14 +335,15 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
     return out
 
 
-def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples) -> None:
+def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples,
+                    omit=(), offset_ns=None, every=None) -> None:
     latched = [_qos("transient_local", 1)]
     streamed = [_qos("volatile", MEASUREMENT_QOS_DEPTH)]
     c_cfg = writer.add_connection(CONFIG, "std_msgs/msg/String", typestore=ts,
                                   offered_qos_profiles=latched)
     conns = {topic: writer.add_connection(topic, msgtype, typestore=ts,
                                           offered_qos_profiles=streamed)
-             for topic, msgtype in MEASUREMENT_TOPICS.items()}
+             for topic, msgtype in MEASUREMENT_TOPICS.items() if topic not in omit}
     c_truth = c_samp = None
     if truth_raw is not None:
         c_truth = writer.add_connection(SIM_TRUTH, "std_msgs/msg/String", typestore=ts,
@@ -341,9 +355,22 @@ def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, sampl
     writer.write(c_cfg, t0, config_raw)
     if c_truth is not None:
         writer.write(c_truth, t0, truth_raw)
-    order = [(conns[t], memoryview(payload[t]), sizes[t]) for t in MEASUREMENT_TOPICS]
+    order = [(conns[t], memoryview(payload[t]), sizes[t]) for t in MEASUREMENT_TOPICS
+             if t not in omit]
     write = writer.write
     samp_at = {k: raw for k, raw in samples}
+    if offset_ns or every:
+        # own clocks/rates: one topic after the other (each in its own stamp order)
+        for t in MEASUREMENT_TOPICS:
+            if t in omit:
+                continue
+            conn, mv, L = conns[t], memoryview(payload[t]), sizes[t]
+            off, step = int((offset_ns or {}).get(t, 0)), int((every or {}).get(t, 1))
+            for k in range(0, len(ns), step):
+                write(conn, int(ns[k]) + off, mv[k * L:(k + 1) * L])
+        for k, raw in samples:
+            write(c_samp, int(ns[k]), raw)
+        return
     for k, stamp in enumerate(ns.tolist()):
         if c_samp is not None and k in samp_at:
             write(c_samp, stamp, samp_at[k])
@@ -650,6 +677,8 @@ def _collect_rosbags(p: Path, wanted: list) -> tuple[dict, dict]:
             by_topic.setdefault(c.topic, []).append(c)
         for topic, want in CONTRACT_TOPICS.items():
             if topic not in by_topic:
+                if topic in OPTIONAL_TOPICS:      # a channel not measured (CONTRACT)
+                    continue
                 raise BagError(f"{p}: missing topic {topic} ({want})")
             got = {c.msgtype for c in by_topic[topic]}
             if got != {want}:
@@ -707,7 +736,8 @@ def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
                 return None
             types[tm["name"]] = tm["type"]
             counts[tm["name"]] = int(t["message_count"])
-        if any(types.get(t) != want for t, want in CONTRACT_TOPICS.items()):
+        if any(types.get(t) != want for t, want in CONTRACT_TOPICS.items()
+               if not (t in OPTIONAL_TOPICS and t not in types)):
             return None
         topics = [t for t in wanted if t in types and (t not in SIM_TOPICS or types[t] == SIM_TOPICS[t])]
         f = p / files[0]
@@ -810,7 +840,11 @@ def read_bag(path, *, sim: bool = True) -> BagData:
 
     diagnostics: list[str] = []
     per_topic = {}
+    absent = []
     for topic, msgtype in MEASUREMENT_TOPICS.items():
+        if not raws[topic] and topic in OPTIONAL_TOPICS:
+            absent.append(topic)                  # the channel is not measured (CONTRACT)
+            continue
         if not raws[topic]:
             raise BagError(f"{p}: topic {topic} has no messages")
         try:
@@ -832,11 +866,19 @@ def read_bag(path, *, sim: bool = True) -> BagData:
         per_topic[topic] = (stamps, vals)
 
     common = per_topic[WRENCH][0]
-    for topic in MEASUREMENT_TOPICS:
+    for topic in per_topic:
         common = np.intersect1d(common, per_topic[topic][0], assume_unique=True)
-    if len(common) == 0:
-        raise BagError(f"{p}: no sample has identical header stamps on all four measurement topics")
     columns = {}
+    if len(common) < 0.5 * len(per_topic[WRENCH][0]):
+        # topics with their own stamps (CONTRACT "Channels not measured"): each message is
+        # used at its own stamp, brought to the wrench stamps by interpolation
+        common, columns = _resample_to_wrench(per_topic, diagnostics)
+        if len(common) == 0:
+            raise BagError(f"{p}: the measurement topics' stamps do not overlap in time")
+        per_topic = {}
+    for topic in absent:
+        columns["sinkage_m"] = np.full(len(common), np.nan)
+        diagnostics.append(f"sinkage_m: not measured (no {topic} topic)")
     for topic, (stamps, vals) in per_topic.items():
         if len(stamps) != len(common):
             diagnostics.append(f"{topic}: {len(stamps) - len(common)} messages without a matching "
@@ -846,7 +888,10 @@ def read_bag(path, *, sim: bool = True) -> BagData:
         columns.update(vals)
     for name in MEASUREMENT_FIELDS:
         bad = int(np.count_nonzero(~np.isfinite(columns[name])))
-        if bad:
+        if bad == len(common) and name in _samples.CHANNELS:
+            if not any(d.startswith(name + ": not measured") for d in diagnostics):
+                diagnostics.append(f"{name}: not measured (NaN in every message)")
+        elif bad:
             diagnostics.append(f"{name}: {bad} non-finite values")
 
     truth_samples = None
@@ -855,6 +900,32 @@ def read_bag(path, *, sim: bool = True) -> BagData:
     return BagData(path=p, config=config, config_yaml=config_yaml, truth=truth,
                    stamp_ns=common, t_s=common * 1e-9, truth_samples=truth_samples,
                    diagnostics=diagnostics, **columns)
+
+
+def _resample_to_wrench(per_topic: dict, diagnostics: list) -> tuple[np.ndarray, dict]:
+    """Every topic at the wrench stamps: linear interpolation of each message at its own
+    stamp (the wheel angle is continuous, unwrapped by the source); wrench stamps outside a
+    topic's span are dropped (no extrapolation)."""
+    base = per_topic[WRENCH][0]
+    lo, hi = base[0], base[-1]
+    for topic, (stamps, _) in per_topic.items():
+        lo, hi = max(lo, stamps[0]), min(hi, stamps[-1])
+    keep = (base >= lo) & (base <= hi)
+    common = base[keep]
+    columns = {}
+    for topic, (stamps, vals) in per_topic.items():
+        for k, v in vals.items():
+            if topic == WRENCH:
+                columns[k] = v[keep]
+            else:
+                columns[k] = np.interp(common.astype(float), stamps.astype(float), v)
+        if topic != WRENCH:
+            diagnostics.append(f"{topic}: own stamps ({len(stamps)} messages), interpolated "
+                               f"to the {WRENCH} stamps")
+    if len(common) < len(base):
+        diagnostics.append(f"{WRENCH}: {len(base) - len(common)} samples outside the other "
+                           "topics' time span, dropped")
+    return common, columns
 
 
 def _decode_truth_samples(raws: list[bytes], times: list[int], common: np.ndarray) -> dict | None:

@@ -178,25 +178,42 @@ def force_parts(z, slip, wheel: WheelParams, soil: SoilParams, contact: ContactP
     """Static forces and unit-pressure gains at sinkage(s) z (Eqs. 4.9-4.11), vectorised."""
     z = np.atleast_1d(np.asarray(z, float))
     check_sinkage(z, wheel, contact)
+    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * wheel.width_m * soil.kphi_prime
+    return ForceParts(*contact_force_integrals(
+        z, slip, wheel, soil.n, keq, soil.c_Pa, math.tan(soil.phi_rad), soil.K_m, contact.eta,
+        contact.b0, contact.b1, n_nodes))
+
+
+def contact_force_integrals(z, slip, wheel: WheelParams, n_exp, keq, c_Pa, tanphi, K_m, eta,
+                            b0, b1, n_nodes: int = DEFAULT_NODES):
+    """The one kernel of Eqs. 4.9-4.11: (z, theta_f, theta_r, theta_m, F0z, F0x, T0, Gz, Gx, GT).
+
+    ``z`` is a 1-D array of sinkages; ``keq`` = c k'c + gamma b k'phi (Eq. 4.2), ``tanphi``,
+    ``K_m`` and ``eta`` are scalars or arrays of z's length (one soil / rear ratio per row:
+    the estimator evaluates all its sigma points in one call).  No domain check here
+    (:func:`force_parts` checks; the estimator clips its states).
+    """
     r, b = wheel.radius_m, wheel.width_m
-    tf, tr, tm = contact_angles(z, slip, wheel, contact)
+    tf = entry_angle(z, r)
+    tr = exit_angle(z, r, eta)
+    tm = peak_stress_angle(tf, slip, b0, b1)                  # Eqs. 3.14-3.16
     th, wt = quadrature_nodes(tf, tr, tm, n_nodes)
     tfb = tf[:, None]
     s, c = np.sin(th), np.cos(th)
+    col = (lambda v: v) if np.ndim(keq) == 0 else (lambda v: np.asarray(v, float)[:, None])
     # Eq. 4.2 on the nodes.  Front nodes theta_m + x (theta_f - theta_m) give
     # cos(theta) - cos(theta_f) directly; a rear node theta_r + x (theta_m - theta_r) has the
     # equivalent angle theta* = theta_f - x (theta_f - theta_m) (ERRATA 2), the front node of
     # 1 - x: Gauss-Legendre nodes are symmetric, so the rear stresses are the front ones
     # reversed (the same values normal_stress_static gives, at half the cost).
-    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * b * soil.kphi_prime
     base = np.maximum(c[:, n_nodes:] - np.cos(tfb), 0.0)
-    front = keq * (r / b) ** soil.n * (base if soil.n == 1.0 else np.power(base, soil.n))
+    front = col(keq) * (r / b) ** n_exp * (base if n_exp == 1.0 else np.power(base, n_exp))
     sigma = np.concatenate([front[:, ::-1], front], axis=-1)
     # Janosi-Hanamoto factor with j of Eq. 4.7 (sin theta reused)
     j = r * (tfb - th - (1.0 - slip) * (np.sin(tfb) - s))
-    mob = 1.0 - np.exp(-j / soil.K_m)
-    tanphi = math.tan(soil.phi_rad)
-    tau = (soil.c_Pa + sigma * tanphi) * mob
+    mob = 1.0 - np.exp(-j / (K_m if np.ndim(K_m) == 0 else col(K_m)))
+    tanphi = tanphi if np.ndim(tanphi) == 0 else col(tanphi)
+    tau = (c_Pa + sigma * tanphi) * mob
     wtau = wt * tau
     fz = r * b * (np.einsum("ij,ij->i", wtau, s) + np.einsum("ij,ij->i", wt * sigma, c))
     fx = r * b * (np.einsum("ij,ij->i", wtau, c) - np.einsum("ij,ij->i", wt * sigma, s))
@@ -205,7 +222,7 @@ def force_parts(z, slip, wheel: WheelParams, soil: SoilParams, contact: ContactP
     gz = r * b * (np.einsum("ij,ij->i", wdtau, s) + np.einsum("ij,ij->i", wt, c))
     gx = r * b * (np.einsum("ij,ij->i", wdtau, c) - np.einsum("ij,ij->i", wt, s))
     gt = r * r * b * np.sum(wdtau, axis=-1)
-    return ForceParts(z, tf, tr, tm, fz, fx, tq, gz, gx, gt)
+    return z, tf, tr, tm, fz, fx, tq, gz, gx, gt
 
 
 def wheel_forces(z, slip, wheel: WheelParams, soil: SoilParams, contact: ContactParams,

@@ -37,7 +37,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+import yaml
+
 from ..core.config import config_from_contract_yaml
+from ..core.samples import declared_channels
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
 from . import declare_with_ranges, describe, msgs, node_main, resolve_config, usage
 from .input_health import InputHealth, publishers_from_graph
@@ -151,9 +154,10 @@ class EstimatorNode(Node):
 
     def _apply_config(self, text: str) -> None:
         cfg = config_from_contract_yaml(text)       # ConfigError names the key
+        channels = declared_channels(yaml.safe_load(text))   # CONTRACT "Channels not measured"
         self.config_error = None
         if self.est is None:
-            self.est = OnlineEstimator(cfg, self.params)
+            self.est = OnlineEstimator(cfg, self.params, channels=channels)
             self.get_logger().info(f"declared config received: W = {cfg.rig.normal_load_N:g} N, "
                                    f"slip = {cfg.run.slip:g}, grousers = {cfg.wheel.grouser_count}"
                                    + (f"; {len(self.early)} earlier samples" if self.early else ""))
@@ -288,7 +292,9 @@ class EstimatorNode(Node):
         for name, (value, std) in e.values.items():
             pub = self.pub_est.get(name)
             if pub is not None:
-                pub.publish(msgs.value_msg(stamp, value, std))
+                # z: observability, posterior std / prior std (docs/estimator.md)
+                pub.publish(msgs.value_msg(stamp, value, std,
+                                           observability=e.observability.get(name, math.nan)))
         self.pub_pred_w.publish(msgs.channels_wrench(stamp, e.predicted))
         self.pub_pred_z.publish(msgs.channels_sinkage(stamp, e.predicted))
         self.pub_res_w.publish(msgs.channels_wrench(stamp, e.residual))
@@ -356,8 +362,15 @@ class EstimatorNode(Node):
         if e is not None:
             for name, (v, s) in e.values.items():
                 values[f"{name} [{ESTIMATE_UNITS.get(name, '?')}]"] = f"{v:.6g} +- {s:.3g}"
+                if name in e.observability:
+                    values[f"observability {name}"] = f"{e.observability[name]:.3g}"
             if e.held:
                 values["held at prior"] = ", ".join(e.held)
+            if e.not_measured:
+                values["not measured"] = ", ".join(e.not_measured)
+            if self.est.faults:
+                values["channel faults"] = ", ".join(f"{k}: {v}" for k, v in
+                                                     sorted(self.est.faults.items()))
         return level, message, values
 
     def _publish_diagnostics(self) -> None:

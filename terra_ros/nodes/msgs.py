@@ -16,7 +16,7 @@ topic                  type                                fields
 Estimator outputs (this package's choice, documented in docs/readme/nodes.md):
 
 * ``/terra/estimate/<name>`` geometry_msgs/Vector3Stamped: ``x`` = estimate, ``y`` = its
-  standard deviation (1 sigma), ``z`` = 0 (reserved); the unit is part of the name
+  standard deviation (1 sigma), ``z`` = observability (posterior std / prior std); the unit is part of the name
   (``phi_deg``, ``K_m``, ``amplitude_Pa`` ...; ``kphi_prime`` is dimensionless).
 * ``/terra/predicted/wrench`` and ``/terra/residual/wrench`` (WrenchStamped, contract signs),
   ``/terra/predicted/sinkage`` and ``/terra/residual/sinkage`` (PointStamped, point.z).
@@ -230,12 +230,15 @@ def estimate_topic(name: str) -> str:
     return ESTIMATE_PREFIX + name
 
 
-def value_msg(stamp: Time, value: float, std: float, frame_id: str = WHEEL_FRAME) -> Vector3Stamped:
+def value_msg(stamp: Time, value: float, std: float, frame_id: str = WHEEL_FRAME,
+              observability: float = 0.0) -> Vector3Stamped:
+    """x = estimate, y = 1-sigma std, z = observability (posterior std / prior std)."""
     m = Vector3Stamped()
     m.header.stamp = stamp
     m.header.frame_id = frame_id
     m.vector.x = float(value)
     m.vector.y = float(std)
+    m.vector.z = float(observability)
     return m
 
 

@@ -1,4 +1,9 @@
-"""Online estimation of the soil and the dynamic pressure term (pure core, no ROS imports).
+"""DELIBERATE DUPLICATE: the estimator as it was before issue 9 (commit 2f883a3,
+terra_ros/core/estimator.py), kept only so that benchmarks/bench_estimator.py can print the
+new implementation's cost as a ratio to the old one in the same run.  Not used by the
+package; do not edit or import it from terra_ros.
+
+Online estimation of the soil and the dynamic pressure term (pure core, no ROS imports).
 
 An unscented Kalman filter (filterpy's :class:`UnscentedKalmanFilter`) over the dynamic
 pressure-sinkage model of Irani (2011).  The measured forces are (Eqs. 4.9-4.11 with the
@@ -71,8 +76,8 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy import signal
 
-from . import model
-from .config import ConfigError, TestbedConfig, _coerce_value, read_yaml_file
+from terra_ros.core import model
+from terra_ros.core.config import ConfigError, TestbedConfig, _coerce_value, read_yaml_file
 
 #: units of the published estimates (every value has a 1-sigma std in the same unit)
 ESTIMATE_UNITS = {
@@ -460,7 +465,7 @@ class OnlineEstimator:
         """(A, k) priors from the declared dynamic model at the declared sinkage."""
         cfg = self._cfg
         try:
-            from .testbed import static_sinkage
+            from terra_ros.core.testbed import static_sinkage
             z0 = static_sinkage(cfg, slip=slip)
         except Exception:
             z0 = 0.01
@@ -834,7 +839,7 @@ class OnlineEstimator:
         self._shape = (np.array([0.0]), np.array([1.0 + 0j]))
         if not (self.grouser and d.kg_prime > 0 and self.params.grouser_shape_harmonics > 0):
             return
-        from .testbed import static_sinkage
+        from terra_ros.core.testbed import static_sinkage
         use = cfg if soil is None else replace(cfg, soil=soil)
         use = replace(use, dynamic=replace(d, enabled=True))
         try:
@@ -1037,7 +1042,7 @@ def simulate_slip_sweep(cfg: TestbedConfig, slips, segment_s: float, seed: int |
     phi and K separate only when the slip varies (see :func:`observability`); this is the
     simulated counterpart of ``terra-ros record --slip-steps``.  Returns one SampleBlock.
     """
-    from .testbed import SampleBlock, VirtualTestbed
+    from terra_ros.core.testbed import SampleBlock, VirtualTestbed
 
     tb = VirtualTestbed(cfg.with_overrides(slip=float(slips[0])), seed=seed, effects=effects)
     n = int(round(segment_s * cfg.run.sample_rate_Hz))
@@ -1060,7 +1065,7 @@ def observability(cfg: TestbedConfig, slips, params: EstimatorParams | None = No
     central differences, weighted by the filter's per-update noise.  Returns the condition
     number of the (scaled) information matrix and the phi-K posterior correlation from it.
     """
-    from .testbed import static_sinkage
+    from terra_ros.core.testbed import static_sinkage
 
     p = params or EstimatorParams()
     soil = cfg.soil

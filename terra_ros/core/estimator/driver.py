@@ -1,0 +1,767 @@
+"""The estimator's driver: gating, block averaging, the UKF step, health.
+
+A thin loop around filterpy's :class:`UnscentedKalmanFilter` used through its public API:
+``predict(dt, fx=...)`` and ``update(z, R, hx)`` with only the channels the source
+measures.  The physics is in :mod:`.measurement`; the options in :mod:`.options`.
+
+Channels (CONTRACT "Channels not measured").  Normal force and the kinematics are required
+(the load balance and slip, Eq. 3.17).  Drawbar pull, torque and sinkage may be missing: a
+channel listed in ``channels:`` of /testbed/config that arrives NaN is a fault (the sample is
+rejected and counted); without a list, a channel that is NaN in the first sample is taken as
+not measured (offline: NaN in the whole bag).  Sinkage not measured becomes a state.  Too
+little left (no drawbar pull and no torque) is refused with one line naming what is missing.
+
+Data processing.  When ``sensor.filtered`` is declared the forces passed the thesis'
+Butterworth (Eq. 2.4, ERRATA 3): h(x) applies its complex response H(omega) to the ripple, and
+the slip is filtered the same way.  When nothing is declared the consumer cannot know, so the
+published amplitude carries ``undeclared_filter_amplitude_rel`` of extra std.
+
+Observability at one slip: drawbar pull and torque see phi and K only through
+tan(phi) (1 - exp(-j/K)) over the contact, so phi stays near its prior with a prior-sized std
+and :meth:`OnlineEstimator.held` reports it ("held near prior"); a slip sweep separates them.
+Per estimate, posterior std / prior std is reported (:attr:`Estimate.observability`).
+
+Robustness.  Non-finite or out-of-order samples, a stopped wheel, sinkage outside the
+model's domain are rejected with a reason; a backwards stamp jump beyond ``reset_jump_s``
+resets the filter; a forward gap re-opens the ripple's phase; NIS above ``nis_gate``
+down-weights an update; a numerical failure resets the filter and says so in the health.
+A soil change (running NIS above ``soil_change_nis``) re-opens the soil to its prior width
+and holds the offsets, so the new soil is not absorbed by the offsets; the health then
+reports a model mismatch.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from .. import model
+from ..config import TestbedConfig
+from ..samples import CHANNELS, FORCE_CHANNELS, Sample
+from .measurement import (DIM_BASE, ESTIMATE_UNITS, I_K, I_KPHI, I_P1, I_P2, I_PHI, I_WN,
+                          Measurement, MeasurementModel, Processing, StateLayout)
+from .options import EstimatorParams
+
+MEAS_CHANNELS = FORCE_CHANNELS
+_NOISE_KEYS = {"drawbar_pull_N": ("drawbar_pull_noise_N", "drawbar_pull_floor_N", 1.0),
+               "normal_force_N": ("normal_force_noise_N", "normal_force_floor_N", 1.0),
+               "torque_Nm": ("torque_noise_Nm", "torque_floor_Nm", None)}
+
+
+class SourceError(ValueError):
+    """The source measures too little to estimate anything (one line naming what is missing)."""
+
+
+class UpdateResult(NamedTuple):
+    accepted: bool
+    reason: str | None = None
+    reset: bool = False
+    new_estimate: bool = False
+
+
+@dataclass
+class Estimate:
+    """Published estimate: ``values[name] = (value, std)``, predictions/residuals per channel.
+
+    ``observability[name]`` = posterior std / prior std of the state behind the estimate
+    (near 1: the data did not inform it; small: well observed).
+    """
+
+    t_s: float
+    values: dict[str, tuple[float, float]]
+    predicted: dict[str, float]
+    residual: dict[str, float]
+    held: tuple[str, ...] = ()
+    nis: float = float("nan")
+    observability: dict[str, float] = field(default_factory=dict)
+    channels: tuple[str, ...] = ()
+    not_measured: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        return {"t_s": self.t_s,
+                "estimates": {k: {"value": v, "std": s, "observability": self.observability.get(k)}
+                              for k, (v, s) in self.values.items()},
+                "predicted": dict(self.predicted), "residual": dict(self.residual),
+                "held": list(self.held), "nis": self.nis, "channels": list(self.channels),
+                "not_measured": list(self.not_measured)}
+
+
+def check_channels(measured) -> None:
+    """Refuse a source with too little left, in one line naming what is missing."""
+    measured = set(measured)
+    if "normal_force_N" not in measured:
+        raise SourceError("too little measured: normal_force_N (wrench.force.z) is missing; "
+                          "the estimator needs the normal force and drawbar pull or torque")
+    if not measured & {"drawbar_pull_N", "torque_Nm"}:
+        raise SourceError("too little measured: both drawbar_pull_N and torque_Nm are missing; "
+                          "the soil's shear (phi, K) cannot be estimated from the normal force alone")
+
+
+class OnlineEstimator:
+    """Streaming UKF over the dynamic model; feed it samples with :meth:`update`.
+
+    ``channels``: the source's declared ``channels:`` list (None: not declared);
+    ``measured``: the channels known to be measured (offline: from the whole bag).
+    """
+
+    def __init__(self, declared_cfg: TestbedConfig, params: EstimatorParams | None = None,
+                 channels=None, measured=None):
+        self.params = params if params is not None else EstimatorParams()
+        self.params.validate()
+        self._cfg = declared_cfg
+        self.listed = tuple(channels) if channels is not None else None
+        self.measured: tuple[str, ...] | None = None
+        self.faults: dict[str, int] = {}
+        self._last_sample_wall: float | None = None
+        self.rejected: dict[str, int] = {}
+        self._last_reject_wall = -math.inf
+        self._last_reject_data_t = -math.inf
+        self._last_reject_reason: str | None = None
+        self.resets = 0
+        self.soil_changes = 0
+        self.filter_error: str | None = None
+        self.source_error: str | None = None
+        self.ukf = None
+        known = measured if measured is not None else self.listed
+        if known is not None:
+            self._set_measured(known)
+        self._configure(declared_cfg)
+        self.reset()
+
+    # -- channels --------------------------------------------------------------------------
+    def _set_measured(self, measured) -> None:
+        m = tuple(ch for ch in CHANNELS if ch in set(measured))
+        check_channels(m)
+        self.measured = m
+        self.force_channels = tuple(ch for ch in FORCE_CHANNELS if ch in m)
+        self.sinkage_measured = "sinkage_m" in m
+        p = self.params
+        self.layout = StateLayout(offsets=p.bias_rel > 0, eta=p.estimate_eta,
+                                  sinkage=not self.sinkage_measured)
+        self.dim_x = self.layout.dim
+
+    @property
+    def not_measured(self) -> tuple[str, ...]:
+        return tuple(ch for ch in CHANNELS if self.measured is not None and ch not in self.measured)
+
+    # -- configuration -----------------------------------------------------------------------
+    def _configure(self, cfg: TestbedConfig) -> None:
+        self._cfg = cfg
+        self.grouser = cfg.wheel.has_grousers
+        fs = cfg.run.sample_rate_Hz
+        self.block_n = max(1, int(round(fs / self.params.update_rate_Hz)))
+        self._proc = Processing(cfg, self.block_n)
+        self._r = cfg.wheel.radius_m
+        self._zmax = 0.999 * cfg.wheel.radius_m / max(cfg.contact.eta, 1.0)
+        self._t0_block = 0.0
+        self._noise = dict(zip(FORCE_CHANNELS, self._noise_std(cfg, self.params)))
+        self._dt_nominal = self.block_n / fs
+        if self.measured is not None:
+            self.model = MeasurementModel(cfg, self.params, self.layout, self._proc)
+
+    @staticmethod
+    def _noise_std(cfg: TestbedConfig, p: EstimatorParams) -> np.ndarray:
+        """1-sigma noise of (DP, Fz, T) per filter update: sensor noise averaged over the
+        block plus the model-error floor (absolute and proportional to the declared load)."""
+        n = max(1, int(round(cfg.run.sample_rate_Hz / p.update_rate_Hz)))
+        W, r = cfg.rig.normal_load_N, cfg.wheel.radius_m
+        sensor = np.array([p.drawbar_pull_noise_N, p.normal_force_noise_N, p.torque_noise_Nm])
+        floor = np.hypot([p.drawbar_pull_floor_N, p.normal_force_floor_N, p.torque_floor_Nm],
+                         p.model_error_rel * W * np.array([1.0, 1.0, r]))
+        return np.sqrt(sensor ** 2 / n + floor ** 2)
+
+    def _prior_sinkage(self, slip: float) -> float:
+        from ..testbed import static_sinkage
+        try:
+            return float(static_sinkage(self._cfg, slip=slip))
+        except Exception:
+            return 0.01
+
+    def _prior_oscillation(self, slip: float) -> tuple[float, float]:
+        """(A, k) priors from the declared dynamic model at the declared sinkage."""
+        cfg = self._cfg
+        z0 = self._prior_sinkage(slip)
+        d = cfg.dynamic
+        A = self.params.amplitude_prior_Pa
+        if A <= 0:
+            on = replace(cfg, dynamic=replace(d, enabled=True))
+            A = float(np.mean(model.dynamic_amplitude(z0, np.linspace(0, 2 * np.pi, 64), on, slip)))
+        if self.grouser:
+            k = float(cfg.wheel.grouser_count)
+        else:
+            ww, r = cfg.run.wheel_speed_rad_s, cfg.wheel.radius_m
+            V = max((1.0 - slip) * ww * r, 1e-6)
+            k = float(model.smooth_wheel_frequency(slip, d, ww, r)) / V
+            if not k > 0:
+                k = d.ripple_wavenumber_rad_per_m
+        return max(A, 1.0), k
+
+    def set_declared(self, cfg: TestbedConfig) -> None:
+        """A new ``/testbed/config`` (e.g. another load): keep the soil, re-open the ripple."""
+        wheel_changed = (cfg.wheel != self._cfg.wheel)
+        rate_changed = cfg.run.sample_rate_Hz != self._cfg.run.sample_rate_Hz
+        self._configure(cfg)
+        if self.ukf is None:
+            return
+        if wheel_changed:
+            self.reset()
+            return
+        if rate_changed:
+            self._flush_acc()
+        self._reopen_oscillation(full_wavenumber=False)
+        self._reopen_bias()
+
+    def _reopen_bias(self) -> None:
+        """A new operating point (load): the model-error offsets restart at their prior."""
+        sl = self.layout.offsets
+        if sl is None or self.ukf is None:
+            return
+        P = self.ukf.P.copy()
+        P[sl, :] = 0.0
+        P[:, sl] = 0.0
+        P[sl, sl] = np.diag(self._bias_scale() ** 2)
+        self.ukf.P = P
+        self.ukf.x[sl] = 0.0
+        self._estimate_cache = None
+
+    @property
+    def declared(self) -> TestbedConfig:
+        return self._cfg
+
+    def reset(self) -> None:
+        """Forget all data (counters of rejected samples are kept)."""
+        if self.measured is None:            # channels not known yet: nothing to reset
+            self._clear_stream()
+            return
+        p = self.params
+        cfg = self._cfg
+        self.model = MeasurementModel(cfg, p, self.layout, self._proc)
+        slip0 = cfg.run.slip
+        A0, k0 = self._prior_oscillation(slip0)
+        self._A_scale = A0
+        self._k_prior = k0
+        self.model.update_shape(None, slip0)
+        soil = cfg.soil
+        x0 = [math.log(max(soil.kphi_prime, 1e-3)), soil.phi_deg, math.log(soil.K_m), 0.0, 0.0, k0]
+        sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
+        var = [p.kphi_prior_rel_std ** 2, p.phi_prior_std_deg ** 2, p.K_prior_rel_std ** 2,
+               sA ** 2, sA ** 2, (p.wavenumber_prior_rel_std * k0) ** 2]
+        lay = self.layout
+        if lay.offsets is not None:
+            x0 += [0.0, 0.0, 0.0]
+            var += list(self._bias_scale() ** 2)
+        if lay.i_eta is not None:
+            x0.append(cfg.contact.eta)
+            var.append(p.eta_prior_std ** 2)
+        if lay.i_z is not None:
+            x0.append(math.log(self._prior_sinkage(slip0)))
+            var.append(p.sinkage_prior_rel_std ** 2)
+        x0 = np.array(x0, float)
+        P0 = np.diag(var)
+        self.points = MerweScaledSigmaPoints(self.dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
+        ukf = UnscentedKalmanFilter(self.dim_x, len(FORCE_CHANNELS), self._dt_nominal,
+                                    hx=None, fx=None, points=self.points)
+        ukf.x = x0
+        ukf.P = P0
+        self.ukf = ukf
+        self._x_prior0 = x0.copy()
+        self._P_prior0 = P0.copy()
+        self._clear_stream()
+        self.filter_error = None
+
+    def _clear_stream(self) -> None:
+        self._faded = 0
+        self._last_t: float | None = None
+        self._last_v = 0.0
+        self._X = 0.0                     # terrain distance since the (re)start [m]
+        self._flush_acc()
+        self._slip_zi: list[float] | None = None
+        self._gated = 0
+        self._prev_block: tuple[float, float] | None = None
+        self._slip_ref: float | None = None
+        self._slip_min = math.inf
+        self._slip_max = -math.inf
+        self._nis_avg = 1.0
+        self._r_scale = 1.0
+        self._last_nis = float("nan")
+        self._updates = 0
+        self._last_block: dict | None = None
+        self._estimate_cache: Estimate | None = None
+        self._hold_offsets_until = -math.inf
+        self._last_soil_change_t: float | None = None
+
+    # -- per-sample path ----------------------------------------------------------------------
+    def update(self, s: Sample) -> UpdateResult:
+        return self._ingest(*s)
+
+    def _reject(self, why: str, key: str) -> UpdateResult:
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+        self._last_reject_wall = time.monotonic()
+        self._last_reject_data_t = self._last_t if self._last_t is not None else math.inf
+        self._last_reject_reason = why
+        return UpdateResult(False, why, False, False)
+
+    def _learn_channels(self, z, dp, fz, tq) -> UpdateResult | None:
+        """No channels: list and no bag-wide view: NaN in the first sample = not measured."""
+        vals = {"sinkage_m": z, "drawbar_pull_N": dp, "normal_force_N": fz, "torque_Nm": tq}
+        present = [ch for ch, v in vals.items() if math.isfinite(v)]
+        try:
+            self._set_measured(present)
+        except ValueError as exc:
+            self.source_error = str(exc)
+            return self._reject(str(exc), "too little measured")
+        self._configure(self._cfg)
+        self.reset()
+        return None
+
+    def _ingest(self, t, z, dp, fz, tq, ang, ww, v) -> UpdateResult:
+        if self.measured is None:
+            if not all(math.isfinite(x) for x in (t, ang, ww, v, fz)):   # required channels
+                return self._reject("non-finite value in sample", "non-finite")
+            bad = self._learn_channels(z, dp, fz, tq)
+            if bad is not None:
+                return bad
+        sk = self.sinkage_measured
+        total = t + ang + ww + v + fz + (z if sk else 0.0)
+        if total - total != 0.0:            # NaN or inf in a required / measured channel
+            return self._reject("non-finite value in sample", "non-finite")
+        use_dp = "drawbar_pull_N" in self.force_channels
+        use_tq = "torque_Nm" in self.force_channels
+        if use_dp and not math.isfinite(dp):
+            return self._fault("drawbar_pull_N")
+        if use_tq and not math.isfinite(tq):
+            return self._fault("torque_Nm")
+        reset = False
+        last = self._last_t
+        if last is not None and t <= last:
+            if last - t > self.params.reset_jump_s:
+                keep = dict(self.rejected)
+                self.reset()
+                self.rejected = keep
+                self.resets += 1
+                reset = True
+                last = None
+            else:
+                return self._reject(f"out of order (stamp {t:.6f} s <= last {last:.6f} s)",
+                                    "out of order")
+        wr = ww * self._r
+        if not wr > 1e-9:
+            return self._reject("wheel not turning: slip undefined (Eq. 3.17)", "wheel stopped")
+        if sk and not 0.0 < z < self._zmax:
+            return self._reject(f"sinkage {z:.4g} m outside the model's domain", "sinkage domain")
+        self._last_sample_wall = time.monotonic()
+        if last is not None:
+            gap = t - last
+            if gap > self.params.reset_jump_s:
+                self._flush_acc()
+                self._X += v * gap
+                self._reopen_oscillation(full_wavenumber=False, phase_only=True)
+            else:
+                self._X += 0.5 * (v + self._last_v) * gap
+        self._last_t = t
+        self._last_v = v
+        if self._last_reject_data_t == math.inf:
+            self._last_reject_data_t = t
+        a = self._acc
+        if self._acc_n == 0:
+            self._t0_block = t
+        a[0] += t - self._t0_block
+        a[1] += z if sk else 0.0
+        a[2] += dp if use_dp else 0.0
+        a[3] += fz
+        a[4] += tq if use_tq else 0.0
+        a[5] += ang; a[6] += ww; a[7] += v; a[8] += self._X
+        a[9] += self._processed_slip((wr - v) / wr)
+        self._acc_n += 1
+        if self._acc_n >= self.block_n:
+            return UpdateResult(True, None, reset, self._process_block())
+        return UpdateResult(True, None, reset, False)
+
+    def _fault(self, ch: str) -> UpdateResult:
+        """A channel the source measures arrived NaN: a fault, counted, the sample rejected."""
+        self.faults[ch] = self.faults.get(ch, 0) + 1
+        listed = " (listed in channels:)" if self.listed is not None else ""
+        return self._reject(f"non-finite {ch}{listed}", "non-finite")
+
+    def _processed_slip(self, slip: float) -> float:
+        """Slip passed through the data's declared low-pass (the forces saw that slip)."""
+        pr = self._proc
+        if not pr.filtered:
+            return slip
+        zi = self._slip_zi
+        b, a = pr.b_df, pr.a_df
+        if zi is None:
+            zi = self._slip_zi = [float(v) * slip for v in pr.zi_unit]
+        y = b[0] * slip + zi[0]
+        n = len(zi)
+        for k in range(n - 1):
+            zi[k] = b[k + 1] * slip + zi[k + 1] - a[k + 1] * y
+        zi[n - 1] = b[n] * slip - a[n] * y
+        return y
+
+    def _flush_acc(self) -> None:
+        self._acc = [0.0] * 10
+        self._acc_n = 0
+
+    # -- filter step ----------------------------------------------------------------------------
+    def _measurement(self, t, z, dp, fz, tq, ang, ww, v, X, slip) -> Measurement:
+        vals = {"drawbar_pull_N": dp, "normal_force_N": fz, "torque_Nm": tq}
+        chans = self.force_channels
+        r = self._cfg.wheel.radius_m
+        return Measurement(
+            t_s=t, channels=chans, values=np.array([vals[c] for c in chans]),
+            noise_std=np.array([self._noise[c] for c in chans]),
+            z=z if self.sinkage_measured else math.nan, slip=slip,
+            raw_slip=(ww * r - v) / (ww * r), s=ang if self.grouser else X,
+            rate=ww if self.grouser else v, angle=ang, wheel_speed=ww)
+
+    def _process_block(self) -> bool:
+        n = self._acc_n
+        a = [v / n for v in self._acc]
+        self._flush_acc()
+        a[0] += self._t0_block
+        slip = a[9]
+        if not -0.5 < slip < 0.999:
+            self.rejected["slip range"] = self.rejected.get("slip range", 0) + 1
+            return False
+        m = self._measurement(*a)
+        return self.step(m)
+
+    def step(self, m: Measurement) -> bool:
+        """One UKF step on a block measurement: predict, update on the channels present."""
+        p = self.params
+        slip = m.slip
+        self._slip_min = min(self._slip_min, slip)
+        self._slip_max = max(self._slip_max, slip)
+        if self._slip_ref is None:
+            self._slip_ref = slip
+        elif abs(slip - self._slip_ref) > p.slip_change_threshold:
+            self._slip_ref = slip
+            self._reopen_oscillation(full_wavenumber=True)
+            if p.reopen_bias_on_slip_change:
+                self._reopen_bias()
+        ukf = self.ukf
+        hx = self.model.hx
+        try:
+            if self._prev_block is not None:
+                dt = max(m.t_s - self._prev_block[0], 1e-6)
+                ds = m.s - self._prev_block[1]
+                ukf.Q = self._Q(dt, m.t_s)
+                # filterpy's predict with fx: the sigma points it will draw are evaluated in
+                # one batch first (the same deterministic points), then handed out in order
+                rows = iter(self.model.fx(self.points.sigma_points(ukf.x, ukf.P), ds))
+                ukf.predict(dt=dt, fx=lambda s, dt: next(rows))
+            else:
+                ukf.sigmas_f = self.points.sigma_points(ukf.x, ukf.P)
+            H = hx(ukf.sigmas_f, m)
+            zp = ukf.Wm @ H
+            d = H - zp
+            R = np.diag(m.noise_std ** 2) * self._r_scale
+            S = (d * ukf.Wc[:, None]).T @ d + R
+            y = m.values - zp
+            nis = float(y @ np.linalg.solve(S, y))
+            gated = nis > p.nis_gate
+            if gated:            # a transient the model does not describe: down-weighted
+                R = R * (nis / p.nis_gate)
+            it = iter(H)
+            ukf.update(m.values, R=R, hx=lambda s: next(it))
+            self._gated += gated
+            if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
+                raise np.linalg.LinAlgError("non-finite state or covariance")
+            if max(ukf.x[I_KPHI], ukf.x[I_K]) > 700.0:
+                raise np.linalg.LinAlgError("ln k'phi or ln K diverged")
+            ukf.P = 0.5 * (ukf.P + ukf.P.T)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError, ArithmeticError) as exc:
+            self.resets += 1
+            keep = self.rejected
+            self.reset()
+            self.rejected = keep
+            self.filter_error = f"filter reset after numerical failure ({exc})"
+            return False
+        nch = max(len(m.channels), 1)
+        self._last_nis = nis
+        alpha = min(1.0, self._dt_nominal / p.nis_time_constant_s)
+        self._nis_avg += alpha * (nis / nch - self._nis_avg)
+        if p.adaptive_noise:
+            self._r_scale = max(1.0, min(p.max_noise_inflation,
+                                         self._r_scale * (1.0 + alpha * (self._nis_avg - 1.0))))
+            if self._nis_avg < 1.0:
+                self._r_scale = max(1.0, self._r_scale * (1.0 - alpha * 0.5))
+        if self._nis_avg > p.soil_change_nis and m.t_s > self._hold_offsets_until:
+            self._soil_changed(m.t_s)
+        elif self._nis_avg > p.reopen_nis:
+            self._fade_soil(1.0 + alpha * (self._nis_avg - 1.0))
+        self._prev_block = (m.t_s, m.s)
+        self._updates += 1
+        self._last_block = {"m": m, "t": m.t_s}
+        self._estimate_cache = None
+        return True
+
+    def _soil_changed(self, t: float) -> None:
+        """Persistent large innovations: the soil under the wheel changed.
+
+        The soil (and eta, sinkage) re-open to their prior width around the current mean,
+        uncorrelated with the rest; the offsets go back to a narrow, uncorrelated spread
+        and get no process noise for ``soil_change_hold_s``, so the new soil is explained
+        by the soil states rather than absorbed by the offsets."""
+        P = self.ukf.P.copy()
+        P0 = self._P_prior0
+        soil = [I_KPHI, I_PHI, I_K] + [i for i in (self.layout.i_eta, self.layout.i_z) if i is not None]
+        for i in soil:
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+            P[i, i] = P0[i, i]
+        sl = self.layout.offsets
+        if sl is not None:
+            P[sl, :] = 0.0
+            P[:, sl] = 0.0
+            P[sl, sl] = np.diag((0.25 * self._bias_scale()) ** 2)
+            self.ukf.x[sl] = 0.0
+        self.ukf.P = P
+        self._nis_avg = 1.0
+        self._r_scale = 1.0
+        self._hold_offsets_until = t + self.params.soil_change_hold_s
+        self._last_soil_change_t = t
+        self.soil_changes += 1
+
+    def _fade_soil(self, factor: float) -> None:
+        """Large innovations: widen the soil variances by ``factor`` (capped at the prior),
+        correlations kept, so the filter can follow instead of going deaf."""
+        P = self.ukf.P
+        idx = [I_KPHI, I_PHI, I_K] + [i for i in (self.layout.i_eta,) if i is not None]
+        cap = np.diag(self._P_prior0)
+        f = np.ones(self.dim_x)
+        for i in idx:
+            f[i] = math.sqrt(min(factor, max(cap[i] / max(P[i, i], 1e-300), 1.0)))
+        self.ukf.P = P * np.outer(f, f)
+        self._faded += 1
+
+    def _Q(self, dt: float, t: float) -> np.ndarray:
+        p = self.params
+        qa = p.q_amplitude_rel * self._A_scale
+        q = [p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
+             (p.q_wavenumber_rel * self._k_prior) ** 2]
+        lay = self.layout
+        if lay.offsets is not None:
+            hold = 0.0 if t < self._hold_offsets_until else 1.0
+            q += list((self._bias_scale() * p.q_bias_rel * hold) ** 2)
+        if lay.i_eta is not None:
+            q.append(p.q_eta ** 2)
+        if lay.i_z is not None:
+            q.append(p.q_sinkage_rel ** 2)
+        return np.diag(q) * dt
+
+    def _bias_scale(self) -> np.ndarray:
+        """Prior std of the model-error offset states (DP, Fz, T): bias_rel * (W, W, W r)."""
+        W, r = self._cfg.rig.normal_load_N, self._cfg.wheel.radius_m
+        return self.params.bias_rel * W * np.array([1.0, 1.0, r])
+
+    def _current_eta(self) -> float:
+        i = self.layout.i_eta
+        return float(np.clip(self.ukf.x[i], 0.3, 1.6)) if i is not None else self._cfg.contact.eta
+
+    def _reopen_oscillation(self, full_wavenumber: bool, phase_only: bool = False) -> None:
+        """Operating point changed (slip, load, gap): widen the ripple states' covariance."""
+        ukf = self.ukf
+        if ukf is None:
+            return
+        p = self.params
+        slip = self._slip_ref if self._slip_ref is not None else self._cfg.run.slip
+        A0, k0 = self._prior_oscillation(slip)
+        self._A_scale = A0
+        if not phase_only:
+            x = ukf.x
+            est_soil = replace(self._cfg.soil, kphi_prime=float(math.exp(x[I_KPHI])),
+                               phi_deg=float(np.clip(x[I_PHI], 1.0, 60.0)),
+                               K_m=float(math.exp(x[I_K])))
+            z = self._block_sinkage()
+            self.model.update_shape(z, slip, est_soil, self._current_eta())
+        sA = max(p.amplitude_prior_rel_std * A0, p.amplitude_floor_Pa)
+        P = ukf.P.copy()
+        idx = [I_P1, I_P2] + ([I_WN] if full_wavenumber else [])
+        if phase_only:
+            amp = math.hypot(ukf.x[I_P1], ukf.x[I_P2])
+            sA = max(sA * 0.5, amp)
+        for i in idx:
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+        P[I_P1, I_P1] = P[I_P2, I_P2] = sA ** 2
+        if full_wavenumber:
+            if not self.grouser:
+                ukf.x[I_WN] *= k0 / self._k_prior if self._k_prior > 0 else 1.0
+            self._k_prior = k0
+            P[I_WN, I_WN] = (p.wavenumber_prior_rel_std * k0) ** 2
+        if not phase_only:
+            ukf.x[I_P1] *= 0.5
+            ukf.x[I_P2] *= 0.5
+        ukf.P = P
+        self._estimate_cache = None
+
+    def _block_sinkage(self) -> float | None:
+        b = self._last_block
+        if b is None:
+            return None
+        if self.sinkage_measured:
+            return b["m"].z
+        return float(math.exp(self.ukf.x[self.layout.i_z]))
+
+    # -- outputs ------------------------------------------------------------------------------
+    def _far_from_prior(self) -> str:
+        """States pulled beyond ``mismatch_sigma`` prior stds: the model does not describe
+        the data (an offset beyond the model-error allowance, a soil far from its prior)."""
+        p, x = self.params, self.ukf.x
+        out = []
+        if self._last_soil_change_t is not None and self._last_t is not None \
+                and self._last_t - self._last_soil_change_t < p.rejected_warn_window_s * 2:
+            out.append(f"the soil changed at t = {self._last_soil_change_t:.1f} s "
+                       f"(innovations jumped; soil re-opened, offsets held)")
+        sl = self.layout.offsets
+        if sl is not None:
+            scale = self._bias_scale()
+            for name, unit, v, sc in zip(("drawbar pull", "normal force", "torque"),
+                                         ("N", "N", "N m"), x[sl], scale):
+                if abs(v) > p.mismatch_sigma * sc:
+                    out.append(f"{name} offset {v:+.3g} {unit} beyond the model-error "
+                               f"allowance ({p.mismatch_sigma:g} x {sc:.3g} {unit})")
+        x0 = self._x_prior0
+        for name, i, sd in (("kphi_prime", I_KPHI, p.kphi_prior_rel_std),
+                            ("phi_deg", I_PHI, p.phi_prior_std_deg),
+                            ("K_m", I_K, p.K_prior_rel_std)):
+            if abs(x[i] - x0[i]) > p.mismatch_sigma * sd:
+                out.append(f"{name} {abs(x[i] - x0[i]) / sd:.1f} prior stds from the declared prior")
+        return "; ".join(out)
+
+    def held(self) -> tuple[str, ...]:
+        """Soil parameters the data has not informed: posterior std > ``held_fraction`` x prior."""
+        P, p = self.ukf.P, self.params
+        out = []
+        for name, i, prior in (("kphi_prime", I_KPHI, p.kphi_prior_rel_std),
+                               ("phi_deg", I_PHI, p.phi_prior_std_deg),
+                               ("K_m", I_K, p.K_prior_rel_std)):
+            if math.sqrt(max(P[i, i], 0.0)) > p.held_fraction * prior:
+                out.append(name)
+        return tuple(out)
+
+    def estimate(self) -> Estimate | None:
+        if self._last_block is None or self.ukf is None:
+            return None
+        if self._estimate_cache is not None:
+            return self._estimate_cache
+        x, P = self.ukf.x, self.ukf.P
+        m: Measurement = self._last_block["m"]
+        sd = np.sqrt(np.maximum(np.diag(P), 0.0))
+        sd0 = np.sqrt(np.diag(self._P_prior0))
+        vals: dict[str, tuple[float, float]] = {}
+        obs: dict[str, float] = {}
+        p = self.params
+        kphi = math.exp(x[I_KPHI]); K = math.exp(x[I_K])
+        vals["kphi_prime"] = (kphi, kphi * math.hypot(sd[I_KPHI], p.kphi_std_floor_rel))
+        vals["phi_deg"] = (float(x[I_PHI]), float(math.hypot(sd[I_PHI], p.phi_std_floor_deg)))
+        vals["K_m"] = (K, K * math.hypot(sd[I_K], p.K_std_floor_rel))
+        for name, i in (("kphi_prime", I_KPHI), ("phi_deg", I_PHI), ("K_m", I_K)):
+            obs[name] = float(sd[i] / sd0[i])
+        p1, p2 = float(x[I_P1]), float(x[I_P2])
+        A = math.hypot(p1, p2)
+        Pp = P[np.ix_([I_P1, I_P2], [I_P1, I_P2])]
+        if A > 0:
+            g = np.array([p1, p2]) / A
+            sA = math.sqrt(max(float(g @ Pp @ g), 0.0))
+        else:
+            sA = math.sqrt(max(np.trace(Pp) / 2, 0.0))
+        floor_A = p.amplitude_std_floor_rel if self._proc.filtered else \
+            math.hypot(p.amplitude_std_floor_rel, p.undeclared_filter_amplitude_rel)
+        vals["amplitude_Pa"] = (A, math.hypot(sA, floor_A * A))
+        obs["amplitude_Pa"] = float(sA / sd0[I_P1])
+        rate = m.rate
+        om = float(x[I_WN] * rate)
+        vals["omega_rad_s"] = (om, math.hypot(float(sd[I_WN] * abs(rate)), p.omega_std_floor_rel * om))
+        obs["omega_rad_s"] = obs["wavenumber"] = float(sd[I_WN] / max(p.wavenumber_prior_rel_std
+                                                                       * self._k_prior, 1e-300))
+        th = math.atan2(p1, p2)
+        sref = m.s
+        phase = th - x[I_WN] * sref
+        phase = (phase + math.pi) % (2 * math.pi) - math.pi
+        idx = [I_P1, I_P2, I_WN]
+        A2 = max(A * A, 1e-300)
+        g = np.array([p2 / A2, -p1 / A2, -sref])
+        sph = math.sqrt(max(float(g @ P[np.ix_(idx, idx)] @ g), 0.0))
+        vals["phase_rad"] = (float(phase), min(sph, math.pi / math.sqrt(3)))
+        obs["phase_rad"] = float(vals["phase_rad"][1] / (math.pi / math.sqrt(3)))
+        vals["wavenumber"] = (float(x[I_WN]), float(sd[I_WN]))
+        vals["slip"] = (float(m.slip), math.hypot(1e-4, m.slip - m.raw_slip))
+        obs["slip"] = 0.0
+        lay = self.layout
+        if lay.i_eta is not None:
+            vals["eta"] = (self._current_eta(), float(sd[lay.i_eta]))
+            obs["eta"] = float(sd[lay.i_eta] / sd0[lay.i_eta])
+        else:
+            vals["eta"] = (self._cfg.contact.eta, 0.0)
+            obs["eta"] = 1.0
+        if lay.i_z is not None:
+            zz = math.exp(x[lay.i_z])
+            vals["sinkage_m"] = (zz, zz * float(sd[lay.i_z]))
+            obs["sinkage_m"] = float(sd[lay.i_z] / sd0[lay.i_z])
+        h = self.model.hx(x[None, :], m, all_channels=True)[0]
+        meas = dict(zip(m.channels, m.values))
+        z_pred = float(vals["sinkage_m"][0]) if lay.i_z is not None else float(m.z)
+        pred = {"sinkage_m": z_pred}
+        pred.update({ch: float(h[i]) for i, ch in enumerate(FORCE_CHANNELS)})
+        res = {"sinkage_m": 0.0 if self.sinkage_measured else math.nan}
+        res.update({ch: float(meas[ch] - h[i]) if ch in meas else math.nan
+                    for i, ch in enumerate(FORCE_CHANNELS)})
+        est = Estimate(float(m.t_s), vals, pred, res, self.held(), self._last_nis, obs,
+                       self.force_channels + (("sinkage_m",) if self.sinkage_measured else ()),
+                       self.not_measured)
+        self._estimate_cache = est
+        return est
+
+    def health(self, now: float | None = None) -> tuple[str, str]:
+        """('OK'|'WARN'|'ERROR', reason).  ``now``: time.monotonic() seconds (default: now)."""
+        now = time.monotonic() if now is None else now
+        p = self.params
+        if self.source_error and self.measured is None:
+            return "ERROR", self.source_error
+        if self.filter_error and self._updates == 0:
+            return "ERROR", self.filter_error
+        if self._last_sample_wall is None:
+            if self.rejected:
+                counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected.items()))
+                return "WARN", (f"no data yet; rejected samples ({counts}); "
+                                f"last: {self._last_reject_reason}")
+            return "WARN", "no data yet"
+        silent = now - self._last_sample_wall
+        if silent > p.silence_s:
+            return "WARN", f"no data for {silent:.1f} s"
+        if self._updates == 0:
+            return "WARN", "collecting first samples"
+        P = self.ukf.P
+        if not np.all(np.isfinite(P)):
+            return "ERROR", "covariance is not finite"
+        lr = self._last_reject_data_t
+        if lr == math.inf or (lr > -math.inf and self._last_t is not None
+                              and self._last_t - lr < p.rejected_warn_window_s):
+            counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected.items()))
+            faults = (", faults " + ", ".join(f"{k}: {v}" for k, v in sorted(self.faults.items()))
+                      if self.faults else "")
+            return "WARN", f"rejected samples ({counts}{faults}); last: {self._last_reject_reason}"
+        if self._nis_avg > p.nis_warn:
+            return "WARN", f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+        far = self._far_from_prior()
+        if far:
+            return "WARN", f"model mismatch: {far}"
+        if self._r_scale > p.noise_inflation_warn:
+            return "WARN", (f"model mismatch: measurement noise inflated x{self._r_scale:.0f} "
+                            f"to match the innovations")
+        held = self.held()
+        note = ""
+        if held:
+            note = (f"; {', '.join(held)} held near prior (not separable at the slips seen,"
+                    f" slip span {self._slip_max - self._slip_min:.2f})")
+        if self.not_measured:
+            note += f"; not measured: {', '.join(self.not_measured)}"
+        gated = f", {self._gated} down-weighted" if self._gated else ""
+        return "OK", f"tracking ({self._updates} updates{gated}){note}"

@@ -1,0 +1,262 @@
+"""The wheel-soil measurement model of the estimator: named state blocks, a typed
+measurement, h(x) over all sigma points at once.
+
+The forces come from :func:`terra_ros.core.model.contact_force_integrals`, the same kernel
+as :func:`terra_ros.core.model.force_parts` (Eqs. 4.9-4.11 with the Wong-Reece stress of
+Eq. 4.2, ERRATA 2, and the Janosi-Hanamoto shear of Eqs. 3.18/3.19): one copy of the physics.
+With the dynamic term (Eq. 4.17) split as in ``force_parts``::
+
+    F(z) = F0(z; k'phi, phi, K, eta) + dp(t) * G(z; k'phi, phi, K, eta),    dp = A sin(theta)
+
+State blocks (:class:`StateLayout`)::
+
+    soil     [ln k'phi, phi [deg], ln K]
+    ripple   [p1, p2, k]        (p1, p2) = A (sin theta, cos theta), turning by k * ds
+    offsets  [b_DP, b_Fz, b_T]  slowly varying model-error offsets (optional)
+    eta      [eta]              rear ratio of Eq. 3.15 (CONTRACT: the consumer's choice)
+    sinkage  [ln z]             only when the source does not measure sinkage
+
+``s`` is the coordinate the ripple is tied to: the terrain distance X (smooth wheel, k in
+rad/m, ERRATA 4) or the wheel angle (grousers, k ripples per revolution, Eq. 5.2/ERRATA 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy import signal
+
+from .. import model
+from ..config import TestbedConfig
+from ..samples import FORCE_CHANNELS
+
+#: units of the published estimates (every value has a 1-sigma std in the same unit)
+ESTIMATE_UNITS = {
+    "kphi_prime": "1",
+    "phi_deg": "deg",
+    "K_m": "m",
+    "amplitude_Pa": "Pa",
+    "omega_rad_s": "rad/s",
+    "phase_rad": "rad",
+    "wavenumber": "rad/m (smooth) or 1/rev (grousers)",
+    "slip": "1",
+    "eta": "1",
+    "sinkage_m": "m",
+}
+ESTIMATE_NAMES = tuple(ESTIMATE_UNITS)
+
+# fixed indices of the soil and ripple blocks
+I_KPHI, I_PHI, I_K, I_P1, I_P2, I_WN = range(6)
+DIM_BASE = 6
+ETA_RANGE = (0.3, 1.6)
+
+
+class StateLayout:
+    """Which state blocks the filter carries, and where each named state sits."""
+
+    def __init__(self, offsets: bool, eta: bool, sinkage: bool):
+        blocks = [("soil", ("ln_kphi", "phi_deg", "ln_K")), ("ripple", ("p1", "p2", "wavenumber"))]
+        if offsets:
+            blocks.append(("offsets", ("b_drawbar_pull_N", "b_normal_force_N", "b_torque_Nm")))
+        if eta:
+            blocks.append(("eta", ("eta",)))
+        if sinkage:
+            blocks.append(("sinkage", ("ln_sinkage",)))
+        self.blocks: dict[str, slice] = {}
+        self.index: dict[str, int] = {}
+        i = 0
+        for name, states in blocks:
+            self.blocks[name] = slice(i, i + len(states))
+            for s in states:
+                self.index[s] = i
+                i += 1
+        self.dim = i
+        self.offsets = self.blocks.get("offsets")
+        self.i_eta = self.index.get("eta")
+        self.i_z = self.index.get("ln_sinkage")
+
+    def has(self, block: str) -> bool:
+        return block in self.blocks
+
+
+@dataclass
+class Measurement:
+    """One filter update's data: block means of the channels present, with their noise.
+
+    ``channels`` names the force channels present (a subset of ``FORCE_CHANNELS``, in that
+    order), ``values``/``noise_std`` the matching block means and 1-sigma noise; ``z`` is
+    the measured sinkage (NaN when not measured: then it is a state); ``rate`` = ds/dt.
+    ``source`` says where the data came from (``bag``, ``arrays``, ``node``...).
+    """
+
+    t_s: float
+    channels: tuple[str, ...]
+    values: np.ndarray
+    noise_std: np.ndarray
+    z: float
+    slip: float
+    raw_slip: float
+    s: float
+    rate: float
+    angle: float
+    wheel_speed: float
+    source: str = "samples"
+
+    @property
+    def rows(self) -> list[int]:
+        return [FORCE_CHANNELS.index(c) for c in self.channels]
+
+
+class Processing:
+    """Complex frequency response of the data processing: Butterworth (if declared) x boxcar."""
+
+    def __init__(self, cfg: TestbedConfig, block_n: int):
+        self.fs = cfg.run.sample_rate_Hz
+        self.block_n = block_n
+        sn = cfg.sensor
+        self.filtered = bool(sn.enabled and sn.filter_enabled)
+        if self.filtered:
+            b, a = signal.butter(sn.filter_order, sn.filter_cutoff_Hz / (self.fs / 2))
+            self.b = np.asarray(b)[::-1].copy()   # for Horner in z^-1 (highest power first)
+            self.a = np.asarray(a)[::-1].copy()
+            self.b_df = [float(v) for v in b]     # direct-form coefficients (a[0] == 1)
+            self.a_df = [float(v) for v in a]
+            self.zi_unit = [float(v) for v in signal.lfilter_zi(b, a)]
+
+    def response(self, omega):
+        """H(omega) of filter then block mean (mean stamped at the block centre)."""
+        x = np.asarray(omega, float) / self.fs        # rad per sample
+        n = self.block_n
+        if n > 1:
+            sx = np.sin(0.5 * x)
+            small = np.abs(sx) < 1e-12
+            box = np.where(small, 1.0, np.sin(0.5 * n * x) / (n * np.where(small, 1.0, sx)))
+        else:
+            box = np.ones_like(x)
+        if not self.filtered:
+            return box.astype(complex)
+        zinv = np.exp(-1j * x)
+        num = np.zeros_like(zinv)
+        den = np.zeros_like(zinv)
+        for bk, ak in zip(self.b, self.a):
+            num = num * zinv + bk
+            den = den * zinv + ak
+        return box * num / den
+
+
+def soil_forces(z, slip, cfg: TestbedConfig, kphi, tanphi, K, eta, n_nodes: int):
+    """(F0x, F0z, T0, Gx, Gz, GT) for arrays of (z, k'phi, tan phi, K, eta), one row each.
+
+    The soil-to-force map of :func:`model.force_parts` through the same kernel, with the
+    document's n, gamma, c, k'c and the peak-angle law b0 + b1 i (Eq. 3.16)."""
+    soil, w, c = cfg.soil, cfg.wheel, cfg.contact
+    keq = soil.c_Pa * soil.kc_prime + soil.gamma_N_per_m3 * w.width_m * np.asarray(kphi, float)
+    out = model.contact_force_integrals(np.asarray(z, float), slip, w, soil.n, keq, soil.c_Pa,
+                                        np.asarray(tanphi, float), np.asarray(K, float),
+                                        np.asarray(eta, float), c.b0, c.b1, n_nodes)
+    _, _, _, _, f0z, f0x, t0, gz, gx, gt = out
+    return f0x, f0z, t0, gx, gz, gt
+
+
+class MeasurementModel:
+    """h(x) for all sigma points at once, and the ripple's process model."""
+
+    def __init__(self, cfg: TestbedConfig, params, layout: StateLayout, processing: Processing):
+        self.cfg = cfg
+        self.params = params
+        self.layout = layout
+        self.proc = processing
+        self.grouser = cfg.wheel.has_grousers
+        self.shape = (np.array([0.0]), np.array([1.0 + 0j]))
+        self._zmax = 0.999 * cfg.wheel.radius_m
+
+    # -- state -> physical quantities ---------------------------------------------------
+    def eta_of(self, sig):
+        i = self.layout.i_eta
+        if i is None:
+            return np.full(len(sig), self.cfg.contact.eta)
+        return np.clip(sig[:, i], *ETA_RANGE)
+
+    def sinkage_of(self, sig, z_measured: float):
+        i = self.layout.i_z
+        if i is None:
+            return np.full(len(sig), z_measured)
+        return np.exp(np.clip(sig[:, i], math.log(1e-5), math.log(self._zmax)))
+
+    # -- process model ---------------------------------------------------------------------
+    @staticmethod
+    def fx(sig, ds=0.0):
+        """The ripple pair turns by k ds; every other state is a random walk (Q)."""
+        out = sig.copy()
+        d = sig[:, I_WN] * ds
+        c, s = np.cos(d), np.sin(d)
+        p1, p2 = sig[:, I_P1], sig[:, I_P2]
+        out[:, I_P1] = p1 * c + p2 * s
+        out[:, I_P2] = p2 * c - p1 * s
+        return out
+
+    # -- measurement model -------------------------------------------------------------------
+    def hx(self, sig, m: Measurement, all_channels: bool = False):
+        """Predicted block means of the channels present in ``m`` (rows: sigma points)."""
+        kphi = np.exp(sig[:, I_KPHI])
+        tanphi = np.tan(np.radians(np.clip(sig[:, I_PHI], 1.0, 60.0)))
+        K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
+        eta = self.eta_of(sig)
+        z = self.sinkage_of(sig, m.z)
+        z = np.minimum(z, self._zmax / np.maximum(eta, 1.0))        # eta z inside the wheel
+        f0x, f0z, t0, gx, gz, gt = soil_forces(z, m.slip, self.cfg, kphi, tanphi, K, eta,
+                                               self.params.quadrature_nodes)
+        if self.params.ripple_gains_at_mean:
+            # the ripple's gains G at the state mean (row 0 = filterpy's mean sigma point):
+            # the oscillation informs A, omega and Phi, the soil comes from the mean forces
+            gx = np.full_like(gx, gx[0]); gz = np.full_like(gz, gz[0]); gt = np.full_like(gt, gt[0])
+        c = sig[:, I_P2] + 1j * sig[:, I_P1]           # A e^{i theta}
+        mm, alpha = self.shape
+        if len(mm) == 1:
+            dpf = (self.proc.response(sig[:, I_WN] * m.rate) * c).imag
+        else:
+            # dp = A a(angle) sin(theta), a = sum_m alpha_m e^{i m n_g angle}: each term at
+            # its own frequency (m n_g + k) omega_w through the processing response
+            ng = self.cfg.wheel.grouser_count
+            H = self.proc.response((mm[None, :] * ng + sig[:, I_WN][:, None]) * m.rate)
+            rot = alpha * np.exp(1j * mm * ng * m.angle)
+            dpf = (c * (H @ rot)).imag
+        out = np.column_stack([f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt])
+        if self.layout.offsets is not None:
+            out += sig[:, self.layout.offsets]
+        return out if all_channels else out[:, m.rows]
+
+    def update_shape(self, z: float | None, slip: float, soil=None, eta: float | None = None) -> None:
+        """Fourier coefficients of the grouser amplitude's modulation a(angle) = A(angle)/A.
+
+        The declared grouser model (Eqs. 5.3-5.8) makes A depend on the wheel angle (the
+        passive stress of the grousers in contact, period 2 pi / n_g); its normalised
+        shape at the current sinkage, slip and soil estimate is built into h(x), so the
+        filter's A is the mean amplitude.  Smooth wheel (or k'g = 0): a = 1.
+        """
+        cfg = self.cfg
+        d = cfg.dynamic
+        self.shape = (np.array([0.0]), np.array([1.0 + 0j]))
+        if not (self.grouser and d.kg_prime > 0 and self.params.grouser_shape_harmonics > 0):
+            return
+        from ..testbed import static_sinkage
+        use = cfg if soil is None else replace(cfg, soil=soil)
+        if eta is not None:
+            use = replace(use, contact=replace(use.contact, eta=float(eta)))
+        use = replace(use, dynamic=replace(d, enabled=True))
+        try:
+            zz = static_sinkage(use, slip=slip) if z is None else z
+            ng = cfg.wheel.grouser_count
+            npts = 128
+            ang = np.arange(npts) * (2 * np.pi / ng) / npts
+            a = np.asarray(model.dynamic_amplitude(zz, ang, use, slip), float)
+        except Exception:
+            return
+        if not (np.all(np.isfinite(a)) and a.mean() > 0):
+            return
+        a = a / a.mean()
+        M = self.params.grouser_shape_harmonics
+        mh = np.arange(-M, M + 1, dtype=float)
+        alpha = np.array([np.mean(a * np.exp(-1j * k * ng * ang)) for k in mh])
+        self.shape = (mh, alpha)
