@@ -63,12 +63,20 @@ PARAMS = {
     "drain_budget": (2000, "queued measurement messages taken per executor callback",
                      (1, 10**6)),
     "qos_depth": (2000, "history depth of the measurement subscriptions", (1, 100000)),
+    "sinkage_absent_s": (2.0, "no wheel/sinkage while the wrench flows this long: sinkage is "
+                         "not measured (CONTRACT), estimated as a state [s]", (1e-3, 3600.0)),
+    "own_stamps_after": (500, "wrench messages without one exact stamp match on every topic "
+                         "after which each message is used at its own stamp (latest of each "
+                         "topic)", (1, 10**9)),
     "diagnostics_name": ("", "DiagnosticStatus.name ('' = terra_ros + the node's full name: "
                          "terra_ros/estimator, terra_ros/fl/estimator)"),
 }
 MSG_TYPES = (WrenchStamped, PointStamped, JointState, TwistStamped)
 _RANK = {"OK": 0, "WARN": 1, "ERROR": 2}
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+_ABSENT = object()                       # placeholder of a topic the source does not publish
+_NAN_SINKAGE = PointStamped()
+_NAN_SINKAGE.point.z = math.nan
 
 
 class EstimatorNode(Node):
@@ -115,6 +123,13 @@ class EstimatorNode(Node):
         self._dropped_seen = 0
         self.last_pub_t: float | None = None
         self.n_published = 0
+        # CONTRACT "Channels not measured": an absent sinkage topic, topics on own stamps
+        self.sinkage_absent = False
+        self.own_stamps = False
+        self.sinkage_absent_s = float(p["sinkage_absent_s"])
+        self.own_stamps_after = int(p["own_stamps_after"])
+        self._first_wrench_wall: float | None = None
+        self._latest: list = [None, None, None, None]
 
         depth = int(p["qos_depth"])
         self.drain_budget = int(p["drain_budget"])
@@ -156,6 +171,8 @@ class EstimatorNode(Node):
         cfg = config_from_contract_yaml(text)       # ConfigError names the key
         channels = declared_channels(yaml.safe_load(text))   # CONTRACT "Channels not measured"
         self.config_error = None
+        if channels is not None and "sinkage_m" not in channels:
+            self._set_sinkage_absent()
         if self.est is None:
             self.est = OnlineEstimator(cfg, self.params, channels=channels)
             self.get_logger().info(f"declared config received: W = {cfg.rig.normal_load_N:g} N, "
@@ -180,12 +197,52 @@ class EstimatorNode(Node):
 
     def _on_message(self, slot: int, msg) -> None:
         self.n_received[slot] += 1
-        self.last_rx[slot] = time.monotonic()
+        now = self.last_rx[slot] = time.monotonic()
         st = msg.header.stamp
         stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+        if slot == 0 and self._first_wrench_wall is None:
+            self._first_wrench_wall = now
+        if self.own_stamps:
+            # each topic on its own clock/rate: a wrench message is a sample, with the
+            # latest message of every other topic (held; CONTRACT "Channels not measured")
+            self._latest[slot] = msg
+            if slot == 0 and all(m is not None for k, m in enumerate(self._latest)
+                                 if not (k == 1 and self.sinkage_absent)):
+                parts = list(self._latest)
+                if self.sinkage_absent:
+                    parts[1] = None
+                self._on_sample(stamp_ns, tuple(parts))
+            return
+        if slot == 0 and not self.sinkage_absent and self.n_received[1] == 0 \
+                and now - self._first_wrench_wall > self.sinkage_absent_s:
+            self._set_sinkage_absent()
+        if slot == 0 and self.pairer.first_complete_ns is None \
+                and self.n_received[0] > self.own_stamps_after \
+                and all(self.n_received[k] for k in range(4) if not (k == 1 and self.sinkage_absent)):
+            self.own_stamps = True
+            self.get_logger().warning("no exact stamp match across the measurement topics: "
+                                      "using each message at its own stamp")
+        if slot == 0 and self.sinkage_absent:
+            self.pairer.add(1, stamp_ns, _ABSENT)
         parts = self.pairer.add(slot, stamp_ns, msg)
         if parts is not None:
             self._on_sample(stamp_ns, parts)
+
+    def _set_sinkage_absent(self) -> None:
+        """No /wheel/sinkage: sinkage is not measured; pair the other three topics."""
+        if self.sinkage_absent:
+            return
+        self.sinkage_absent = True
+        self.pairer.n_slots = 4
+        done = []
+        for stamp, parts in list(self.pairer.pending.items()):
+            parts[1] = _ABSENT
+            if all(q is not None for q in parts):
+                done.append(stamp)
+        for stamp in done:
+            parts = self.pairer.pending.pop(stamp)
+            self._on_sample(stamp, tuple(parts))
+        self.get_logger().info("no sinkage topic: sinkage is not measured, estimated as a state")
 
     def _drain(self) -> None:
         """Take what else is queued on the four measurement topics, one per topic in turn.
@@ -220,7 +277,10 @@ class EstimatorNode(Node):
             self.early.append((stamp_ns, parts))
             return
         try:
-            vals = msgs.sample_values(*parts)
+            if parts[1] is None or parts[1] is _ABSENT:       # sinkage not measured
+                vals = msgs.sample_values(parts[0], _NAN_SINKAGE, parts[2], parts[3])
+            else:
+                vals = msgs.sample_values(*parts)
         except msgs.MessageError as exc:
             self._rejected(str(exc), "malformed message")
             return
@@ -315,11 +375,14 @@ class EstimatorNode(Node):
                              f"waiting for {self.config_topic} ({len(self.early)} samples buffered"
                              + (f", {self.n_before_config} dropped)" if self.n_before_config else ")")))
         silent = []
-        for topic, t in zip(self.topic_names, self.last_rx):
+        for k, (topic, t) in enumerate(zip(self.topic_names, self.last_rx)):
+            if k == 1 and self.sinkage_absent and t is None:
+                continue                    # not measured (CONTRACT), not silent
             age = (now - (self.t_start if t is None else t))
             if age > self.topic_timeout:
                 silent.append((topic, age, t is None))
-        if len(silent) == len(msgs.MEASUREMENT_TOPICS):
+        expected = len(msgs.MEASUREMENT_TOPICS) - (1 if self.sinkage_absent and self.last_rx[1] is None else 0)
+        if len(silent) == expected:
             ever = any(not never for _, _, never in silent)
             age = min(a for _, a, _ in silent)
             problems.append(("WARN", f"no data for {age:.1f} s" if ever else "no data yet"))
@@ -350,7 +413,7 @@ class EstimatorNode(Node):
         level = max((lv for lv, _ in problems), key=lambda lv: _RANK[lv])
         order = sorted(problems, key=lambda pr: -_RANK[pr[0]])
         message = "; ".join(r for lv, r in order if lv != "OK" or level == "OK")
-        values = {"samples_accepted": self.n_accepted, "samples_rejected": self.n_rejected,
+        values = {"own_stamps": self.own_stamps, "samples_accepted": self.n_accepted, "samples_rejected": self.n_rejected,
                   "unpaired_dropped": dropped, "unpaired_at_startup": self.pairer.startup_dropped,
                   "resets": self.n_resets,
                   "estimates_published": self.n_published}

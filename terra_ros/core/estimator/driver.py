@@ -52,6 +52,28 @@ _NOISE_KEYS = {"drawbar_pull_N": ("drawbar_pull_noise_N", "drawbar_pull_floor_N"
                "torque_Nm": ("torque_noise_Nm", "torque_floor_Nm", None)}
 
 
+class _SigmaPoints(MerweScaledSigmaPoints):
+    """Van der Merwe points with a one-entry cache: filterpy's ``predict`` draws the same
+    points from the same (x, P) the driver evaluated in one batch just before."""
+
+    _key = None
+
+    def sigma_points(self, x, P):
+        key = (x.tobytes(), P.tobytes())
+        if key != self._key:
+            self._pts = super().sigma_points(x, P)
+            self._key = key
+        return self._pts.copy()
+
+
+class _UKF(UnscentedKalmanFilter):
+    """filterpy's UKF; only its cross-covariance is one matrix product instead of a loop
+    over the sigma points (the same sum)."""
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
+
+
 class SourceError(ValueError):
     """The source measures too little to estimate anything (one line naming what is missing)."""
 
@@ -139,6 +161,7 @@ class OnlineEstimator:
         self.measured = m
         self.force_channels = tuple(ch for ch in FORCE_CHANNELS if ch in m)
         self.sinkage_measured = "sinkage_m" in m
+        self._flags = (self.sinkage_measured, "drawbar_pull_N" in m, "torque_Nm" in m)
         p = self.params
         self.layout = StateLayout(offsets=p.bias_rel > 0, eta=p.estimate_eta,
                                   sinkage=not self.sinkage_measured)
@@ -262,8 +285,8 @@ class OnlineEstimator:
             var.append(p.sinkage_prior_rel_std ** 2)
         x0 = np.array(x0, float)
         P0 = np.diag(var)
-        self.points = MerweScaledSigmaPoints(self.dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
-        ukf = UnscentedKalmanFilter(self.dim_x, len(FORCE_CHANNELS), self._dt_nominal,
+        self.points = _SigmaPoints(self.dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
+        ukf = _UKF(self.dim_x, len(FORCE_CHANNELS), self._dt_nominal,
                                     hx=None, fx=None, points=self.points)
         ukf.x = x0
         ukf.P = P0
@@ -325,16 +348,21 @@ class OnlineEstimator:
             bad = self._learn_channels(z, dp, fz, tq)
             if bad is not None:
                 return bad
-        sk = self.sinkage_measured
-        total = t + ang + ww + v + fz + (z if sk else 0.0)
+        # channels not measured enter as 0 (they are not used); NaN elsewhere is rejected
+        sk, use_dp, use_tq = self._flags
+        if not sk:
+            z = 0.0
+        if not use_dp:
+            dp = 0.0
+        if not use_tq:
+            tq = 0.0
+        total = t + z + dp + fz + tq + ang + ww + v
         if total - total != 0.0:            # NaN or inf in a required / measured channel
+            if use_dp and not math.isfinite(dp):
+                return self._fault("drawbar_pull_N")
+            if use_tq and not math.isfinite(tq):
+                return self._fault("torque_Nm")
             return self._reject("non-finite value in sample", "non-finite")
-        use_dp = "drawbar_pull_N" in self.force_channels
-        use_tq = "torque_Nm" in self.force_channels
-        if use_dp and not math.isfinite(dp):
-            return self._fault("drawbar_pull_N")
-        if use_tq and not math.isfinite(tq):
-            return self._fault("torque_Nm")
         reset = False
         last = self._last_t
         if last is not None and t <= last:
@@ -369,17 +397,115 @@ class OnlineEstimator:
         a = self._acc
         if self._acc_n == 0:
             self._t0_block = t
-        a[0] += t - self._t0_block
-        a[1] += z if sk else 0.0
-        a[2] += dp if use_dp else 0.0
-        a[3] += fz
-        a[4] += tq if use_tq else 0.0
+        a[0] += t - self._t0_block; a[1] += z; a[2] += dp; a[3] += fz; a[4] += tq
         a[5] += ang; a[6] += ww; a[7] += v; a[8] += self._X
         a[9] += self._processed_slip((wr - v) / wr)
         self._acc_n += 1
         if self._acc_n >= self.block_n:
             return UpdateResult(True, None, reset, self._process_block())
         return UpdateResult(True, None, reset, False)
+
+    # -- offline fast path ------------------------------------------------------------------------
+    def clean_span(self, cols) -> bool:
+        """True when every sample of ``cols`` (the Sample fields as arrays) would be accepted
+        by :meth:`update` as it stands (channels known, finite, in order, no gap or jump,
+        wheel turning, sinkage in the domain), so :meth:`feed_clean` may take them at once."""
+        if self.measured is None or self.ukf is None:
+            return False
+        t, z, dp, fz, tq, ang, ww, v = cols
+        need = [t, fz, ang, ww, v] + [c for c, ch in ((z, "sinkage_m"), (dp, "drawbar_pull_N"),
+                                                       (tq, "torque_Nm")) if ch in self.measured]
+        if not all(np.all(np.isfinite(c)) for c in need):
+            return False
+        dt = np.diff(t)
+        if len(t) and self._last_t is not None:
+            dt = np.concatenate([[t[0] - self._last_t], dt])
+        if np.any(dt <= 0) or np.any(dt > self.params.reset_jump_s):
+            return False
+        if not np.all(ww * self._r > 1e-9):
+            return False
+        if self.sinkage_measured and not np.all((z > 0.0) & (z < self._zmax)):
+            return False
+        return True
+
+    def feed_clean(self, cols, on_estimate=None) -> int:
+        """Block-average a clean span (see :meth:`clean_span`) with NumPy and step the
+        filter once per block: the same data path as :meth:`update` sample by sample
+        (block means, trapezoidal terrain distance, slip through the declared low-pass),
+        vectorised.  ``on_estimate(t)`` is called after each block that produced a new
+        estimate (the estimate is then :meth:`estimate`).  Returns how many did."""
+        from scipy.signal import lfilter
+        t, z, dp, fz, tq, ang, ww, v = (np.asarray(c, float) for c in cols)
+        n = len(t)
+        if n == 0:
+            return 0
+        self._last_sample_wall = time.monotonic()
+        if self._last_reject_data_t == math.inf:
+            self._last_reject_data_t = float(t[0])
+        # terrain distance X (trapezoid, continuing the running value)
+        lt = self._last_t
+        v_prev = np.concatenate([[self._last_v if lt is not None else v[0]], v[:-1]])
+        t_prev = np.concatenate([[lt if lt is not None else t[0]], t[:-1]])
+        X = self._X + np.cumsum(0.5 * (v + v_prev) * (t - t_prev))
+        wr = ww * self._r
+        slip = (wr - v) / wr
+        pr = self._proc
+        if pr.filtered:
+            if self._slip_zi is None:
+                self._slip_zi = [float(q) * float(slip[0]) for q in pr.zi_unit]
+            slip, zf = lfilter(pr.b_df, pr.a_df, slip, zi=np.asarray(self._slip_zi))
+            self._slip_zi = [float(q) for q in zf]
+        self._X = float(X[-1])
+        self._last_t = float(t[-1])
+        self._last_v = float(v[-1])
+        sk = self.sinkage_measured
+        use_dp = "drawbar_pull_N" in self.force_channels
+        use_tq = "torque_Nm" in self.force_channels
+        zeros = np.zeros(n)
+        series = [t, z if sk else zeros, dp if use_dp else zeros, fz, tq if use_tq else zeros,
+                  ang, ww, v, X, slip]
+        out = 0
+        i = 0
+        bn = self.block_n
+
+        def done():
+            nonlocal out
+            out += 1
+            if on_estimate is not None:
+                on_estimate(self._last_block["t"])
+        # finish a partial block left by the per-sample path
+        if self._acc_n:
+            k = min(bn - self._acc_n, n)
+            self._acc_add(series, 0, k)
+            i = k
+            if self._acc_n >= bn and self._process_block():
+                done()
+        nb = (n - i) // bn
+        if nb:
+            sl = slice(i, i + nb * bn)
+            means = [c[sl].reshape(nb, bn).mean(axis=1) for c in series]
+            means[0] = t[sl].reshape(nb, bn)[:, 0] + (t[sl].reshape(nb, bn)
+                                                      - t[sl].reshape(nb, bn)[:, :1]).mean(axis=1)
+            rows = np.column_stack(means).tolist()
+            for row in rows:
+                if not -0.5 < row[9] < 0.999:
+                    self.rejected["slip range"] = self.rejected.get("slip range", 0) + 1
+                    continue
+                if self.step(self._measurement(*row)):
+                    done()
+            i += nb * bn
+        if i < n:
+            self._acc_add(series, i, n)
+        return out
+
+    def _acc_add(self, series, i0: int, i1: int) -> None:
+        if self._acc_n == 0:
+            self._t0_block = float(series[0][i0])
+        a = self._acc
+        a[0] += float(np.sum(series[0][i0:i1] - self._t0_block))
+        for k in range(1, 10):
+            a[k] += float(np.sum(series[k][i0:i1]))
+        self._acc_n += i1 - i0
 
     def _fault(self, ch: str) -> UpdateResult:
         """A channel the source measures arrived NaN: a fault, counted, the sample rejected."""

@@ -43,25 +43,39 @@ def estimate_arrays(declared_cfg: TestbedConfig, arrays_like, params: EstimatorP
     est = OnlineEstimator(declared_cfg, params, channels=channels, measured=measured)
     if estimator_out is not None:
         estimator_out.append(est)
-    cols = [_get(arrays_like, f).tolist() for f in SAMPLE_FIELDS]
-    n = len(cols[0])
+    arrays = [_get(arrays_like, f) for f in SAMPLE_FIELDS]
+    n = len(arrays[0])
     history: list[Estimate] = []
-    next_t = -math.inf
+    state = {"next_t": -math.inf}
     step = 1.0 / history_rate_Hz
-    ingest = est._ingest
-    chunk = max(1, n // 100)
-    for i in range(n):
-        r = ingest(cols[0][i], cols[1][i], cols[2][i], cols[3][i], cols[4][i], cols[5][i],
-                   cols[6][i], cols[7][i])
-        if r.reset:
-            next_t = -math.inf
-        if r.new_estimate:
-            t = est._last_block["t"]
-            if t >= next_t - 1e-9:
-                history.append(est.estimate())
-                next_t = next_t + step if t < next_t + step else t + step
-        if progress is not None and (i % chunk == 0 or i == n - 1):
-            progress(i + 1, n)
+
+    def keep(t):
+        nt = state["next_t"]
+        if t >= nt - 1e-9:
+            history.append(est.estimate())
+            state["next_t"] = nt + step if t < nt + step else t + step
+
+    # clean spans go through the vectorised block path; anything the per-sample path would
+    # reject, reset on or re-open for (NaN, order, gaps, domain) goes sample by sample
+    span = max(est.block_n * 250, 1)
+    i = 0
+    while i < n:
+        j = min(n, i + span)
+        cols = [a[i:j] for a in arrays]
+        if est.clean_span(cols):
+            est.feed_clean(cols, keep)
+        else:
+            lists = [c.tolist() for c in cols]
+            ingest = est._ingest
+            for k in range(j - i):
+                r = ingest(*(c[k] for c in lists))
+                if r.reset:
+                    state["next_t"] = -math.inf
+                if r.new_estimate:
+                    keep(est._last_block["t"])
+        if progress is not None:
+            progress(j, n)
+        i = j
     return est.estimate(), history
 
 
