@@ -9,6 +9,7 @@ simulated at 1 kHz with sensor noise and the thesis' 5 Hz Butterworth (ERRATA 3)
 
     .venv/bin/python scripts/make_bundled_bags.py            # all bags + bags/README.md
     .venv/bin/python scripts/make_bundled_bags.py --only smooth_W15_i025 --out /tmp/x
+    .venv/bin/python scripts/make_bundled_bags.py --check    # compare bags/ with the code
 """
 from __future__ import annotations
 
@@ -113,6 +114,31 @@ def make_one(name, preset, load, slip, eta, out_dir: Path, level: int = ZSTD_LEV
                                           "n": cfg.soil.n}})
 
 
+CHECK_SECONDS = 2.0
+
+
+def check_one(name: str, work_dir: Path, bags_dir: Path = REPO / "bags") -> list[str]:
+    """Regenerate the first CHECK_SECONDS of bag ``name`` into ``work_dir`` and compare it
+    bit for bit with the committed one; returns the differences (empty: identical)."""
+    entry = next(e for e in entries() if e[0] == name)
+    make_one(*entry, out_dir=work_dir, level=1, duration_s=CHECK_SECONDS)
+    new = bagio.read_bag(work_dir / name, sim=True)
+    old = bagio.read_bag(bags_dir / name, sim=True)
+    n = len(new)
+    if len(old) < n:
+        return [f"{name}: {len(old)} samples, fewer than the {n} regenerated"]
+    diff = []
+    for f in ("stamp_ns",) + tuple(bagio.MEASUREMENT_FIELDS):
+        if getattr(new, f).tobytes() != getattr(old, f)[:n].tobytes():
+            diff.append(f"{name}: {f} differs in the first {CHECK_SECONDS:g} s")
+    if new.config_yaml != old.config_yaml:
+        diff.append(f"{name}: /testbed/config differs")
+    for key in ("declared_prior_offset", "soil", "bundled", "seed"):
+        if (new.truth or {}).get(key) != (old.truth or {}).get(key):
+            diff.append(f"{name}: /sim/truth {key} differs")
+    return diff
+
+
 def table_rows(out_dir: Path, names) -> list[dict]:
     rows = []
     for name in names:
@@ -208,6 +234,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-readme", action="store_true", help="do not write README.md / the docs table")
     ap.add_argument("--readme-section", action="store_true",
                     help="also rewrite the marked table in docs/readme/bags.md")
+    ap.add_argument("--check", action="store_true",
+                    help=f"regenerate the first {CHECK_SECONDS:g} s of each bag in a temporary "
+                         "directory and compare bit for bit with bags/ (exit 1 on a difference)")
     ap.add_argument("--table-only", action="store_true",
                     help="only rewrite bags/README.md and the docs table from the existing bags")
     args = ap.parse_args(argv)
@@ -222,6 +251,19 @@ def main(argv=None) -> int:
             print(f"make_bundled_bags: error: unknown bag {', '.join(unknown)}", file=sys.stderr)
             return 2
         todo = [e for e in todo if e[0] in args.only]
+    if args.check:
+        import tempfile
+        bad = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for k, e in enumerate(todo, 1):
+                d = check_one(e[0], Path(tmp), args.out)
+                bad += d
+                print(f"[{k}/{len(todo)}] {e[0]}: {'; '.join(d) or 'identical'}", file=sys.stderr,
+                      flush=True)
+        if bad:
+            print(f"make_bundled_bags: error: {len(bad)} difference(s); bags/ is stale: run "
+                  ".venv/bin/python scripts/make_bundled_bags.py", file=sys.stderr)
+        return 1 if bad else 0
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for k, (name, preset, load, slip, eta) in enumerate([] if args.table_only else todo, 1):

@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from terra_ros.core import provenance  # noqa: E402
 from terra_ros.core.config import load_config  # noqa: E402
 from terra_ros.core.testbed import simulate, summarize  # noqa: E402
 from terra_ros.data import rms_cells  # noqa: E402
@@ -181,6 +182,7 @@ def main(argv=None) -> int:
     rows = reproduce(duration_s=args.duration, workers=args.workers)
     rows_alt = reproduce(duration_s=args.duration, mass_kg=MASSES_KG[1], workers=args.workers)
     text = render(rows, rows_alt, rms_cells("experimental"), args.duration)
+    text = provenance.stamp_text(text, "docs/reproduction.md")
     if args.stdout:
         print(text)
     else:

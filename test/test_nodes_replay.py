@@ -45,7 +45,8 @@ def test_replay_into_the_node_matches_terra_ros_estimate(bag, repo_root, ros_env
         for name in NAMES:
             _, v, s, _ = m.latest(name)
             ref = offline[name]
-            tol = min(s, ref["std"])
+            # the same core fed the same samples: measured <= 3.1e-11 sigma (README: 1e-11 sigma)
+            tol = 1e-9 * min(s, ref["std"])
             diff = abs(estimate_error(name, v, ref["value"]))
             print(f"{bag} {name}: |DDS - offline| = {diff / tol:.2g} sigma")
             assert diff <= tol, (f"{bag}: {name} over DDS {v:.6g} +- {s:.3g}, "

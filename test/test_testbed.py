@@ -154,8 +154,10 @@ def test_outputs_are_the_model_forces_at_the_sample_states(cfg):
     assert np.max(rel) < 2e-2 and np.percentile(rel, 99) < 2e-3
     dp = amp * np.sin(blk.phase_arg_rad[sl])
     ref = model.wheel_forces(z, cfg.run.slip, cfg.wheel, cfg.soil, cfg.contact, dp)
+    # claimed: 1e-6 of the std (smooth; measured 1.7e-7) and ~1e-3 (grousers; measured 1.4e-3)
+    tol = 2e-3 if cfg.wheel.has_grousers else 2e-6
     for got, r in zip((blk.normal_force_N[sl], blk.drawbar_pull_N[sl], blk.torque_Nm[sl]), ref):
-        assert np.max(np.abs(got - r)) < 2e-3 * np.std(r)
+        assert np.max(np.abs(got - r)) < tol * np.std(r)
 
 
 def test_table_band_does_not_change_results(monkeypatch):
@@ -325,7 +327,8 @@ def test_clipping_is_off_in_the_default_run():
 
 
 # --------------------------------------------------------------------------------------
-# the thesis' RMS tables (4.3, 4.4, 4.5, 5.2): >= 90 % of the cells within +-25 %
+# the thesis' RMS tables (4.3, 4.4, 4.5, 5.2): >= 90 % of the cells within +-25 %,
+# median |difference| <= 10 %
 # --------------------------------------------------------------------------------------
 def test_thesis_rms_model_columns_reproduced():
     from scripts.reproduce_tables import TOLERANCE, fraction_within, reproduce
@@ -338,6 +341,10 @@ def test_thesis_rms_model_columns_reproduced():
     assert frac >= 0.90, [(r["table"], r["slip"], r["channel"], round(r["rel_diff"], 3))
                           for r in worst]
     assert TOLERANCE == 0.25
+    # the claim is a median |difference| of 5.9 % (docs/reproduction.md); held at < 2x.  With
+    # k'a and k'g scaled by 0.85 the fraction still passes (41 of 45) but the median is 15.6 %
+    median = float(np.median([abs(r["rel_diff"]) for r in rows]))
+    assert median <= 0.10, f"median |model/thesis - 1| {median:.1%} (claimed 5.9 %)"
     # each run is a steady state at its operating point
     for r in rows:
         assert r["mean"]["normal_force_N"] == pytest.approx(r["normal_load_N"], rel=5e-3)

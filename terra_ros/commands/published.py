@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cli import CommandError
+from ..core import provenance
 from ..core import published as P
 from ..core.augmented import PARAMS_YAML, AugmentedParams, load_params
 
@@ -41,7 +42,24 @@ def add_parser(sub):
     return p
 
 
+def check_options(args) -> None:
+    """Every option is honoured or refused: ``--report`` fits its own parameters on every
+    cell's 5 Hz filtered RMS, so ``--cell``, ``--params`` and ``--raw`` cannot apply to it;
+    ``--out`` and ``--fit-yaml`` only mean something with ``--report``."""
+    if args.report:
+        for opt, given in (("--cell", args.cell), ("--params", args.params), ("--raw", args.raw)):
+            if given:
+                raise CommandError(f"{opt} cannot be used with --report (the report fits its own "
+                                   "parameters on the 5 Hz filtered RMS of every published cell)")
+    else:
+        if args.fit_yaml:
+            raise CommandError("--fit-yaml needs --report")
+        if Path(args.out) != DOC:
+            raise CommandError("--out needs --report (the residual table goes to stdout)")
+
+
 def run(args) -> int:
+    check_options(args)
     params = load_params(args.params) if args.params else load_params()
     cache = P.SimCache(enabled=not args.no_cache)
     if args.report:
@@ -164,7 +182,7 @@ def build_report(cache: P.SimCache, workers: int = 2, write_yaml: bool = False,
     fig_dir.mkdir(parents=True, exist_ok=True)
     _plots(pts, res, best_all, cv, fig_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    provenance.write_stamped(out, text, "docs/published_loop.md")
     return text
 
 
