@@ -87,7 +87,7 @@ def test_rover_over_dds(ros_env, repo_root):
                 _, v, sd, obs = got["soil"][-1]
                 assert abs(v / TRUTH["kphi_prime"] - 1) < 0.15, v
                 assert abs(v - TRUTH["kphi_prime"]) < 2 * sd, (v, sd)
-                assert 0 < obs < 0.5
+                assert 0 < obs < 0.5, got["soil"][-12:]
                 for w in ("fl", "fr", "rl", "rr"):
                     assert abs(got["slip"][w][1] - tr["slip"][w]) < 0.02, (w, got["slip"][w], tr["slip"][w])
                     assert got["margin"][w][0] > 0 and got["margin"][w][1] > 0

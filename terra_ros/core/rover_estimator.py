@@ -64,7 +64,7 @@ class RoverEstimatorOptions:
     odom_timeout_s: float = 0.5
     imu_timeout_s: float = 0.5
     odom_jump_m_s: float = 0.05
-    change_nis: float = 6.0                  # mean NIS per channel of two updates in a row
+    change_nis: float = 4.0                  # mean NIS per channel of two updates in a row
     change_inflation: float = 0.5            # P += this x prior covariance on a soil change
     margin_slips: tuple = (0.5, 0.7, 0.9)
     grid_points: int = 28
@@ -173,6 +173,7 @@ class _WheelInputs:
     vel: _Acc = field(default_factory=_Acc)
     eff: _Acc = field(default_factory=_Acc)
     sink: _Acc = field(default_factory=_Acc)
+    held_vel: tuple | None = None
     joint_t: float = -math.inf
     sink_t: float = -math.inf
     nan_effort: int = 0
@@ -201,6 +202,7 @@ class RoverEstimator:
         self.odom, self.imu_x, self.imu_z = _Acc(), _Acc(), _Acc()
         self.odom_t = self.imu_t = -math.inf
         self.odom_last = math.nan
+        self._held_odom = self._held_imu = None
         self.odom_jumps = 0
         self.odom_nan = 0
         self.imu_nan = 0
@@ -300,9 +302,15 @@ class RoverEstimator:
         r, M = cfg.wheel.radius_m, cfg.body.mass_kg
         n = len(self.names)
         wheels = [WheelEstimate(name) for name in self.names]
-        odom_ok = self.odom.n > 0 and t - self.odom_t <= o.odom_timeout_s
-        imu_ok = self.imu_x.n > 0 and t - self.imu_t <= o.imu_timeout_s
-        V = self.odom.mean() if odom_ok else math.nan
+        # a window without odometry or IMU samples keeps the last window's means while the
+        # source is within its timeout (samples arrive in bursts on a busy machine)
+        odom_ok = t - self.odom_t <= o.odom_timeout_s and (self.odom.n > 0 or self._held_odom is not None)
+        imu_ok = t - self.imu_t <= o.imu_timeout_s and (self.imu_x.n > 0 or self._held_imu is not None)
+        if self.odom.n:
+            self._held_odom = (self.odom.mean(), self.odom.var_of_mean() if self.odom.n >= 2 else 0.0)
+        if self.imu_x.n >= 2:
+            self._held_imu = (self.imu_x.mean(), self.imu_z.mean(), self.imu_x.var_of_mean())
+        V, V_var = self._held_odom if odom_ok else (math.nan, math.nan)
         slips = np.full(n, math.nan)
         joint_ok = np.zeros(n, bool)
         for k, (w, we) in enumerate(zip(self.wheels, wheels)):
@@ -310,15 +318,17 @@ class RoverEstimator:
             if t - w.joint_t > o.joint_timeout_s:
                 we.level, msgs_ = "STALE", [f"no joint state for {t - w.joint_t:.2g} s"
                                              if math.isfinite(w.joint_t) else "no joint state yet"]
-            elif w.vel.n == 0:
+            elif w.vel.n == 0 and (w.nan_velocity or w.held_vel is None):
                 we.level, msgs_ = "ERROR", ["no finite joint velocity: slip unknown"]
             else:
                 joint_ok[k] = True
-                om = w.vel.mean()
+                if w.vel.n:                      # else the last window's (a burst in transit)
+                    w.held_vel = (w.vel.mean(), w.vel.var_of_mean() if w.vel.n >= 2 else 0.0)
+                om, om_var = w.held_vel
                 if odom_ok and abs(om) * r > 1e-4:
                     slips[k] = 1.0 - V / (om * r)
-                    s_var = (self.odom.var_of_mean() / (om * r) ** 2
-                             + (V / (om * om * r)) ** 2 * w.vel.var_of_mean())
+                    s_var = (V_var / (om * r) ** 2
+                             + (V / (om * om * r)) ** 2 * om_var)
                     we.slip_sigma = math.sqrt(max(s_var, 0.0) * o.window_inflation + 1e-6)
             if w.nan_effort:
                 we.level = "WARN" if we.level == "OK" else we.level
@@ -342,8 +352,8 @@ class RoverEstimator:
             wheels[k].slip = float(self.slip_smooth[k]) if joint_ok[k] else math.nan
         # loads from the IMU (specific force), else static on the level
         g = 9.81
-        total_N = M * self.imu_z.mean() if imu_ok else M * g
-        sum_dp = M * self.imu_x.mean() if imu_ok else 0.0
+        ax, az, ax_var = self._held_imu if imu_ok else (0.0, g, math.nan)
+        total_N, sum_dp = M * az, M * ax
         loads = np.array(static_loads_N(cfg.body, total_N, sum_dp))
         for k in range(n):
             wheels[k].load_N = float(loads[k])
@@ -352,20 +362,21 @@ class RoverEstimator:
         # last reset carries them with variance x k, so their information grows like ln k
         # instead of k and sigma does not shrink below what the model can tell
         corr = 1.0 + self.updates_since_reset
-        rows, zs, var = [], [], []
+        rows, zs, noise, floor = [], [], [], []
         for k, w in enumerate(self.wheels):
             if joint_ok[k] and math.isfinite(slips[k]) and w.eff.n >= 2:
                 rows.append(("T", k))
                 m = w.eff.mean()
                 zs.append(m)
                 wheels[k].torque_measured_Nm = m
-                var.append(o.window_inflation * w.eff.var_of_mean()
-                           + corr * ((o.torque_error_rel * abs(m)) ** 2 + o.torque_error_Nm ** 2))
+                noise.append(o.window_inflation * w.eff.var_of_mean())
+                floor.append((o.torque_error_rel * abs(m)) ** 2 + o.torque_error_Nm ** 2)
         all_slips = bool(np.all(np.isfinite(slips)))
-        if imu_ok and all_slips and self.imu_x.n >= 2:
+        if imu_ok and all_slips:
             rows.append(("S", -1))
             zs.append(sum_dp)
-            var.append(o.window_inflation * M * M * self.imu_x.var_of_mean() + corr * o.sum_dp_error_N ** 2)
+            noise.append(o.window_inflation * M * M * ax_var)
+            floor.append(o.sum_dp_error_N ** 2)
         for k, w in enumerate(self.wheels):
             if (math.isfinite(slips[k]) and w.sink.n > 0 and t - w.sink_t <= o.sinkage_timeout_s):
                 rows.append(("Z", k))
@@ -373,13 +384,13 @@ class RoverEstimator:
                 zs.append(m)
                 wheels[k].sinkage_measured_m = m
                 v = w.sink.var_of_mean() if w.sink.n >= 2 else cfg.sensors.sinkage_noise_m ** 2
-                var.append(o.window_inflation * v
-                           + corr * ((o.sinkage_error_rel * m) ** 2 + o.sinkage_error_m ** 2))
+                noise.append(o.window_inflation * v)
+                floor.append((o.sinkage_error_rel * m) ** 2 + o.sinkage_error_m ** 2)
         level, message, nis = "OK", "ok", math.nan
         eval_slips = np.where(np.isfinite(slips), slips, np.nan)
 
-        def hx(x):
-            zq, dq, tq = self._wheel_states(x, eval_slips, loads)
+        def measured(x, slips_):
+            zq, dq, tq = self._wheel_states(x, slips_, loads)
             out = []
             for kind, k in rows:
                 if kind == "T":
@@ -390,17 +401,23 @@ class RoverEstimator:
                     out.append(zq[k])
             return np.array(out)
 
+        def hx(x):
+            return measured(x, eval_slips)
+
         ukf = self.ukf
         ukf.predict()
         channels = tuple(sorted({kind for kind, _ in rows}))
         if rows and "T" in channels:
             zv = np.array(zs)
-            R = np.diag(var)
-            # the sum-of-DP floor scales with the pulls themselves
+            noise_v, floor_v = np.array(noise), np.array(floor)
+            R = np.diag(noise_v + corr * floor_v) + self._slip_noise_cov(measured, eval_slips, wheels)
             ukf.update(zv, R=R, hx=hx)
+            y = ukf.y
+            # the change test uses one update's worth of model error (not the widened floor):
+            # a soil change is a misfit larger than the model's own
+            S1 = ukf.S - R + np.diag(noise_v + floor_v)
+            nis = float(y @ np.linalg.solve(S1, y)) / len(y)
             ukf.x = np.clip(ukf.x, _LO, _HI)
-            y, S = ukf.y, ukf.S
-            nis = float(y @ np.linalg.solve(S, y)) / len(y)
             self.nis_hist.append(nis)
             self.updates += 1
             self.updates_since_reset += 1
@@ -436,6 +453,24 @@ class RoverEstimator:
         est = RoverEstimate(t_s=t, soil=soil, combination=comb, wheels=wheels, level=level,
                             message=message, nis=nis, channels=channels, updates=self.updates)
         return est
+
+    def _slip_noise_cov(self, measured, slips, wheels, step: float = 0.01):
+        """R's part from the slips' own noise: J diag(sigma_i^2) J^T, J = d h / d i_k at the mean.
+
+        The slips are inputs of h (window means of noisy speeds); their errors move the
+        torques, the sum of the pulls and the sinkages together, hence a full matrix.
+        """
+        base = measured(self.ukf.x, slips)
+        cov = np.zeros((len(base), len(base)))
+        for k, we in enumerate(wheels):
+            sd = we.slip_sigma
+            if not (math.isfinite(slips[k]) and math.isfinite(sd)):
+                continue
+            s2 = slips.copy()
+            s2[k] += step
+            col = (measured(self.ukf.x, s2) - base) / step
+            cov += np.outer(col, col) * sd * sd
+        return cov
 
     # -- outputs ------------------------------------------------------------------------------
     def _soil_report(self):

@@ -101,18 +101,33 @@ class RoverEstimatorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.bad_messages = 0
         self.latest = -math.inf
+        self.stream_t: dict[str, float] = {}
         self.create_timer(float(p["step_period_s"]), self._step,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"rover estimator: prior k'phi = {prior.kphi_prime:g}, phi = "
                                f"{prior.phi_deg:g} deg, K = {prior.K_m:g} m; wheels {self.names}")
 
     # -- inputs --------------------------------------------------------------------------------
-    def _seen(self, t: float) -> float:
+    def _seen(self, t: float, stream: str) -> float:
         self.latest = max(self.latest, t)
+        self.stream_t[stream] = max(self.stream_t.get(stream, -math.inf), t)
         return t
 
+    def data_time(self, wall: float) -> float:
+        """The time up to which every live input has arrived.
+
+        The executor takes the subscriptions' queues one after another, so one input can be
+        behind another by a burst; the update waits for the slowest live one.  An input more
+        than 1 s behind the newest is taken for quiet (and reported by the estimator); with
+        nothing for 2 s of wall time, the wall clock.
+        """
+        if not math.isfinite(self.latest) or wall - self.latest >= 2.0:
+            return wall
+        live = [v for v in self.stream_t.values() if v >= self.latest - 1.0]
+        return min(live) if live else self.latest
+
     def _on_joint(self, m: JointState) -> None:
-        t = self._seen(_sec(m.header.stamp))
+        t = self._seen(_sec(m.header.stamp), "joint")
         for i, name in enumerate(m.name):
             k = self.joint_index.get(name)
             if k is None:
@@ -122,22 +137,19 @@ class RoverEstimatorNode(Node):
             self.est.add_joint(t, k, float(vel), float(eff))
 
     def _on_odom(self, m: Odometry) -> None:
-        self.est.add_odom(self._seen(_sec(m.header.stamp)), float(m.twist.twist.linear.x))
+        self.est.add_odom(self._seen(_sec(m.header.stamp), "odom"), float(m.twist.twist.linear.x))
 
     def _on_imu(self, m: Imu) -> None:
-        self.est.add_imu(self._seen(_sec(m.header.stamp)), float(m.linear_acceleration.x),
+        self.est.add_imu(self._seen(_sec(m.header.stamp), "imu"), float(m.linear_acceleration.x),
                          float(m.linear_acceleration.z))
 
     def _on_sinkage(self, k: int, m: PointStamped) -> None:
-        self.est.add_sinkage(self._seen(_sec(m.header.stamp)), k, float(m.point.z))
+        self.est.add_sinkage(self._seen(_sec(m.header.stamp), f"sinkage{k}"), k, float(m.point.z))
 
     # -- outputs -------------------------------------------------------------------------------
     def _step(self) -> None:
         now = self.get_clock().now()
-        wall = now.nanoseconds * 1e-9
-        # data time (the inputs' stamps), so a lagging source is not taken for a quiet one;
-        # the wall clock once nothing has arrived for 2 s (everything quiet is still reported)
-        t = self.latest if math.isfinite(self.latest) and wall - self.latest < 2.0 else wall
+        t = self.data_time(now.nanoseconds * 1e-9)
         try:
             e = self.est.step(t)
         except Exception as exc:                       # an estimator failure is diagnosed, never fatal
