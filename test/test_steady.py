@@ -152,11 +152,8 @@ def test_slip_sinkage_effect_in_the_testbed_is_recovered(tmp_path):
     a = 0.5
 
     def effects_for(slip, load):
-        from terra_ros.core.testbed import static_sinkage
-        c = cfg.with_overrides(load_N=load, slip=slip)
-        zc = static_sinkage(c)
-        dz = ss.steady_depth("shear", a, zc, slip, cfg.wheel, cfg.soil, cfg.contact)
-        return [ss.SlipSinkage(dz, settling_length_m=0.004, form_name="shear")]
+        return ss.slip_sinkage_effects(cfg.with_overrides(load_N=load, slip=slip), "shear", a,
+                                       settling_length_m=0.004)
 
     rows = sy.generate_trials(cfg, SLIPS, LOADS, effects_for=effects_for)
     path = sy.write_trials_csv(tmp_path / "gen_ss.csv", rows)

@@ -122,3 +122,16 @@ def steady_depth(form_name: str, value: float, z_contact_m: float, slip: float, 
     """dz [m] of a form at one operating point's contact sinkage (for :class:`SlipSinkage`)."""
     return float(measured_sinkage(form_name, value, np.array([z_contact_m]), slip, wheel, soil,
                                   contact)[0] - z_contact_m)
+
+
+def slip_sinkage_effects(cfg, form_name: str, value: float,
+                         settling_length_m: float = 0.1) -> list:
+    """The effects a form adds to the testbed at ``cfg``'s operating point (slip, load), in
+    the way :func:`terra_ros.core.augmented.augmented_effects` gives the augmented model's:
+    ``VirtualTestbed(cfg, effects=slip_sinkage_effects(cfg, "shear", 0.64))``."""
+    from .testbed import static_sinkage
+
+    zc = static_sinkage(cfg)
+    dz = steady_depth(form_name, value, zc, cfg.run.slip, cfg.wheel, cfg.soil, cfg.contact)
+    return [SlipSinkage(dz, settling_length_m, form_name)]
+

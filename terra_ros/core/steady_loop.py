@@ -308,6 +308,11 @@ def summary(res: LoopResult) -> dict:
         out["other_geometry"] = {
             "radius_m": res.alt["radius_m"], "width_m": res.alt["width_m"],
             "fit": {k: _soil_dict(v) for k, v in res.alt["fits"].items()},
+            "pressed_wheel": (None if not (res.alt["pressing"] or {}).get("wheel") else
+                              {"kphi_prime": res.alt["pressing"]["wheel"].kphi_prime,
+                               "n": res.alt["pressing"]["wheel"].n,
+                               "plate_prediction_error_rel":
+                                   res.alt["pressing"]["plate_prediction_error_rel"]}),
             "heldout_rms": res.alt["heldout_rms"]}
     return _finite(out)
 

@@ -266,12 +266,19 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     if "other_geometry" in s:
         og = s["other_geometry"]
         a("## The other geometry\n")
-        a(f"r {og['radius_m'] * 1e3:.1f} mm, b {og['width_m'] * 1e3:.1f} mm (form kept): held-out "
+        a("The same loop with the other geometry (its own pressed-wheel fit and prior). Its "
+          "'after' keeps the final form fixed in every fold, so compare it with that form's "
+          "row of the diagnostic table above, not with the nested 'after'.\n")
+        a(f"r {og['radius_m'] * 1e3:.1f} mm, b {og['width_m'] * 1e3:.1f} mm: held-out "
           f"sinkage before {_mm(og['heldout_rms']['before']['sinkage_m'])}, after "
           f"{_mm(og['heldout_rms']['after']['sinkage_m'])}; drawbar pull before "
           f"{_n(og['heldout_rms']['before']['drawbar_pull_N'])}, after "
           f"{_n(og['heldout_rms']['after']['drawbar_pull_N'])}; fitted k'phi "
-          + ", ".join(f"{k} {v['kphi_prime']:.1f}" for k, v in og["fit"].items()) + ".\n")
+          + ", ".join(f"{k} {v['kphi_prime']:.1f}" for k, v in og["fit"].items()) + "."
+          + (f" Pressed wheel k'phi {og['pressed_wheel']['kphi_prime']:.1f}, n "
+             f"{og['pressed_wheel']['n']:.3f}; the plate fit predicts its static sinkage at "
+             f"{100 * og['pressed_wheel']['plate_prediction_error_rel']:+.0f} %."
+             if og.get("pressed_wheel") else "") + "\n")
     t = s["timings_s"]
     a(f"Run time: {t['total_s']:.1f} s wall (" + ", ".join(f"{k} {v:.1f}" for k, v in t.items()
                                                           if k != "total_s")
