@@ -16,20 +16,14 @@ import argparse
 import os
 import statistics
 import sys
-import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import rclpy                                                    # noqa: E402
-from geometry_msgs.msg import WrenchStamped                     # noqa: E402
-from rclpy.executors import SingleThreadedExecutor              # noqa: E402
-from rclpy.node import Node                                     # noqa: E402
-from rclpy.qos import qos_profile_sensor_data                   # noqa: E402
-
 from terra_ros.nodes import domains, msgs                       # noqa: E402
-from terra_ros.nodes.monitor import local_env, start_node, stop_process   # noqa: E402
+from terra_ros.nodes.monitor import (RateCounter, local_env, share_received,   # noqa: E402
+                                     start_node, stop_process)
 
 
 def cpu_s(pid: int) -> float:
@@ -37,53 +31,12 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-class Counter:
-    """Best-effort, depth-5 subscriber (rclpy's sensor-data profile) on wheel/wrench."""
-
-    def __init__(self, domain_id: int):
-        assert qos_profile_sensor_data.depth == 5
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = Node("pacing_counter", context=self.ctx)
-        self.stamps: list[int] = []
-        self.counting = False
-        self.node.create_subscription(WrenchStamped, msgs.WRENCH_TOPIC, self._cb,
-                                      qos_profile_sensor_data)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.th = threading.Thread(target=self._spin, daemon=True)
-        self.th.start()
-
-    def _spin(self):
-        try:
-            self.ex.spin()
-        except Exception:
-            pass
-
-    def _cb(self, m):
-        if self.counting:
-            self.stamps.append(msgs.stamp_to_ns(m.header.stamp))
-
-    def close(self):
-        self.ex.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.ctx)
-
-
-def share_received(stamps: list[int], rate_hz: float = 1000.0) -> tuple[float, int, int]:
-    """(received / published, received, published) between the first and last stamp seen."""
-    if len(stamps) < 2:
-        return 0.0, len(stamps), 0
-    published = int(round((max(stamps) - min(stamps)) * 1e-9 * rate_hz)) + 1
-    return len(set(stamps)) / published, len(set(stamps)), published
-
-
 def measure_share(domain_id: int, tick_s: float, seconds: float, warmup_s: float = 3.0,
                   log=None) -> dict:
     """Run one wheel_sim with ``publish_period_s = tick_s``; count what a depth-5 BE
     subscriber gets over ``seconds`` (after ``warmup_s``); the simulator's CPU share."""
     env = local_env(domain_id)
-    c = Counter(domain_id)
+    c = RateCounter(domain_id)
     sim = start_node("wheel_sim", {"publish_period_s": tick_s, "batch_period_s": max(tick_s, 0.02),
                                    "sensor_noise": True}, env, log=log)
     try:

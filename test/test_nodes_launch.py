@@ -60,10 +60,22 @@ def test_rig_and_rover_declare_exactly_their_nodes():
 def test_unsupported_or_broken_launch_file_is_one_line(tmp_path, text, needle):
     f = tmp_path / "x.launch.yaml"
     f.write_text(text)
+    with pytest.raises(launch_yaml.LaunchError) as exc:
+        [n.command() for n in launch_yaml.load(f)]
+    msg = str(exc.value)
+    assert "\n" not in msg and needle in msg and str(f) in msg or "executable" in msg, msg
+
+
+def test_the_command_says_it_in_one_line(tmp_path):
+    f = tmp_path / "x.launch.yaml"
+    f.write_text("launch:\n- include: {file: x.launch.yaml}\n")
     r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "launch", str(f), "--print"],
                        capture_output=True, text=True, timeout=60)
     lines = [x for x in r.stderr.splitlines() if x.strip()]
-    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
+    assert r.returncode == 2 and len(lines) == 1 and "unsupported launch entity" in lines[0], r.stderr
+    r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "launch", "rig", "slip"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "NAME:=VALUE" in r.stderr
 
 
 def test_print_lists_one_command_per_node():

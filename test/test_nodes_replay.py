@@ -55,3 +55,41 @@ def test_replay_into_the_node_matches_terra_ros_estimate(bag, repo_root, ros_env
         if m is not None:
             m.close()
         stop_process(est)
+
+
+def test_replay_under_a_namespace_feeds_that_wheels_estimator(repo_root, ros_env, ros_domain, tmp_path):
+    """`terra-ros replay --namespace /w1`: a one-wheel bag's topics move under /w1 (the clock
+    stays global), and the estimator in /w1 takes every sample."""
+    from terra_ros.core import bagio
+    from terra_ros.nodes.replay import namespaced_names
+
+    path = repo_root / "bags" / "smooth_W15_i050"
+    if not path.is_dir():
+        pytest.skip("bundled bag smooth_W15_i050 not present")
+    names = namespaced_names([i.name for i in bagio.bag_topics(path)], "/w1")
+    assert names["/wheel/wrench"] == "/w1/wheel/wrench" and names["/testbed/config"] == "/w1/testbed/config"
+    with pytest.raises(bagio.BagError, match="no root-namespace wheel topics"):
+        namespaced_names(["/fl/wheel/wrench", "/fr/wheel/wrench", "/clock"], "/w1")
+    assert namespaced_names(["/fl/wheel/wrench"], None) == {"/fl/wheel/wrench": "/fl/wheel/wrench"}
+
+    est = m = None
+    try:
+        m = Monitor(ros_domain, namespace="/w1")
+        est = start_node("estimator", {"use_sim_time": True}, ros_env, namespace="/w1",
+                         log=open(tmp_path / "estimator.log", "w"))
+        replay = subprocess.run(
+            [sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", "4", "--clock",
+             "--namespace", "/w1", "--wait-for-subscribers", "1", "--wait-timeout", "30", "--quiet"],
+            env=ros_env, capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        time.sleep(1.5)
+        d = m.diagnostics[-1]
+        n = len(bagio.read_bag(path, sim=False))
+        assert int(d["values"]["received /w1/wheel/wrench"]) == n, d["values"]
+        assert int(d["values"]["samples_accepted"]) == n, d["values"]
+        assert int(d["values"]["samples_rejected"]) == 0, d
+        assert m.latest("kphi_prime") is not None
+    finally:
+        if m is not None:
+            m.close()
+        stop_process(est)

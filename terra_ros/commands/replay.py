@@ -24,6 +24,10 @@ def add_parser(sub):
     p.add_argument("--linger", type=float, default=5.0, metavar="S",
                    help="after the last message, wait up to S seconds for reliable subscribers "
                         "to acknowledge everything (default 5)")
+    p.add_argument("--namespace", metavar="NS",
+                   help="publish a one-wheel bag's topics under NS (/wheel/wrench -> "
+                        "NS/wheel/wrench; /clock stays global); a bag of several wheels keeps "
+                        "its recorded names")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return p
 
@@ -42,6 +46,12 @@ def run(args) -> int:
     infos = bagio.bag_topics(args.bag)          # one-line BagError for a bad path/bag
     if args.no_sim:
         topics = [t for t in (topics or [i.name for i in infos]) if not t.startswith("/sim/")]
+    if args.namespace is not None:
+        from ..nodes.replay import namespaced_names     # refuse before starting DDS
+        try:
+            namespaced_names([i.name for i in infos], args.namespace, args.bag)
+        except bagio.BagError as exc:
+            raise CommandError(str(exc)) from None
     try:
         from ..nodes.replay import run_replay
     except ImportError as exc:
@@ -49,5 +59,5 @@ def run(args) -> int:
     stats = run_replay(args.bag, rate=args.rate, loop=args.loop, clock=args.clock, topics=topics,
                        wait_for_subscribers=args.wait_for_subscribers,
                        wait_timeout_s=args.wait_timeout, delay_s=args.delay,
-                       linger_s=args.linger, quiet=args.quiet)
+                       linger_s=args.linger, quiet=args.quiet, namespace=args.namespace)
     return 130 if stats.interrupted else 0

@@ -305,6 +305,54 @@ class Monitor:
         self.close()
 
 
+# -- what a standard tool sees ------------------------------------------------------------------
+class RateCounter:
+    """A best-effort, depth-5 subscriber (rclpy's sensor-data profile, what ``ros2 topic hz``
+    uses) on wheel/wrench, in a context of its own; keeps the stamps while ``counting``."""
+
+    def __init__(self, domain_id: int, namespace: str = "/"):
+        from rclpy.qos import qos_profile_sensor_data
+        assert qos_profile_sensor_data.depth == 5
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=int(domain_id))
+        self.node = Node("rate_counter", context=self.ctx, namespace=namespace)
+        self.stamps: list[int] = []
+        self.counting = False
+        self.node.create_subscription(WrenchStamped, msgs.WRENCH_TOPIC, self._cb,
+                                      qos_profile_sensor_data)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:       # shutdown while spinning
+            pass
+
+    def _cb(self, m):
+        if self.counting:
+            self.stamps.append(msgs.stamp_to_ns(m.header.stamp))
+
+    def close(self):
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+        finally:
+            if self.ctx.ok():
+                rclpy.shutdown(context=self.ctx)
+        self._thread.join(timeout=2.0)
+
+
+def share_received(stamps: list[int], rate_hz: float = 1000.0) -> tuple[float, int, int]:
+    """(received / published, received, published) between the first and last stamp seen."""
+    if len(stamps) < 2:
+        return 0.0, len(stamps), 0
+    published = int(round((max(stamps) - min(stamps)) * 1e-9 * rate_hz)) + 1
+    return len(set(stamps)) / published, len(set(stamps)), published
+
+
 # -- simulator + estimator + monitor -------------------------------------------------------------
 class Rig:
     """wheel_sim and estimator as separate processes plus a :class:`Monitor`, on one domain.

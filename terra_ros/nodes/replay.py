@@ -56,11 +56,31 @@ def _qos_for(info: bagio.TopicInfo):
                       durability=DurabilityPolicy.VOLATILE)
 
 
+#: names that stay global under --namespace (one clock, one diagnostics for the robot)
+GLOBAL_TOPICS = ("/clock", "/diagnostics", "/rosout", "/parameter_events", "/tf", "/tf_static")
+
+
+def namespaced_names(names, namespace: str | None, path="bag") -> dict:
+    """Bag topic -> published name.  Without a namespace the recorded names (a bag of several
+    wheels keeps its /fl/wheel/wrench ...).  With one, a one-wheel bag's root-namespace names
+    move under it (/wheel/wrench -> /w1/wheel/wrench); refused for a bag that has no
+    root-namespace wheel topics (already namespaced: it would be nested twice)."""
+    ns = "/" + (namespace or "").strip().strip("/")
+    if ns == "/":
+        return {n: n for n in names}
+    if not any(n in bagio.MEASUREMENT_TOPICS for n in names):
+        raise bagio.BagError(f"{path}: --namespace puts a one-wheel bag under a namespace, but "
+                             f"this bag has no root-namespace wheel topics (it keeps its names: "
+                             f"replay it without --namespace)")
+    return {n: n if n in GLOBAL_TOPICS else ns + n for n in names}
+
+
 class BagReplayer:
     """Publishes one bag on ``node``; :meth:`play` blocks until done (or Ctrl-C)."""
 
     def __init__(self, node, path, *, rate: float = 1.0, loop: bool = False, clock: bool = False,
-                 clock_hz: float = 100.0, topics=None, slack_s: float = 0.002, log=None):
+                 clock_hz: float = 100.0, topics=None, slack_s: float = 0.002, log=None,
+                 namespace: str | None = None):
         if not rate > 0:
             raise bagio.BagError(f"--rate must be > 0 (got {rate!r})")
         self.node, self.path, self.rate, self.loop = node, path, float(rate), bool(loop)
@@ -72,6 +92,7 @@ class BagReplayer:
             if missing:
                 raise bagio.BagError(f"{path}: no topic {', '.join(missing)} in the bag")
             infos = [i for i in infos if i.name in topics]
+        self.names = namespaced_names([i.name for i in infos], namespace, path)
         self.publishers = {}
         for i in infos:
             try:
@@ -81,7 +102,7 @@ class BagReplayer:
                     raise
                 self.log(f"replay: skipping {i.name}: {exc}")
                 continue
-            self.publishers[i.name] = node.create_publisher(cls, i.name, _qos_for(i))
+            self.publishers[i.name] = node.create_publisher(cls, self.names[i.name], _qos_for(i))
         self.topics = list(self.publishers)
         self.clock_pub = None
         self.clock_period = 1.0 / clock_hz if clock_hz > 0 else 0.01
@@ -225,7 +246,8 @@ class BagReplayer:
 
 def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = False,
                topics=None, wait_for_subscribers: int = 0, wait_timeout_s: float = 10.0,
-               delay_s: float = 0.0, linger_s: float = 0.5, quiet: bool = False) -> ReplayStats:
+               delay_s: float = 0.0, linger_s: float = 0.5, quiet: bool = False,
+               namespace: str | None = None) -> ReplayStats:
     """Create a node, replay ``path`` and shut down; Ctrl-C stops cleanly."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -238,7 +260,8 @@ def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = Fal
     node = None
     try:
         node = rclpy.create_node("terra_replay")
-        rep = BagReplayer(node, path, rate=rate, loop=loop, clock=clock, topics=topics, log=log)
+        rep = BagReplayer(node, path, rate=rate, loop=loop, clock=clock, topics=topics, log=log,
+                          namespace=namespace)
         try:
             if wait_for_subscribers > 0:
                 log(f"replay: waiting for {wait_for_subscribers} subscriber(s) on the "
@@ -249,7 +272,8 @@ def run_replay(path, *, rate: float = 1.0, loop: bool = False, clock: bool = Fal
             if delay_s > 0:
                 time.sleep(delay_s)
             log(f"replay: {path} at rate {rate:g}{' (loop)' if loop else ''}"
-                f"{', /clock' if clock else ''}")
+                f"{', /clock' if clock else ''}"
+                + (f", under {namespace}" if namespace and namespace.strip('/') else ""))
             stats = rep.play()
             if not stats.interrupted and linger_s > 0:
                 # let reliable writers deliver the tail before the publishers go away
