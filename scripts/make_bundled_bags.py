@@ -233,7 +233,7 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="list the bag names and exit")
     ap.add_argument("--no-readme", action="store_true", help="do not write README.md / the docs table")
     ap.add_argument("--readme-section", action="store_true",
-                    help="also rewrite the marked table in docs/readme/bags.md")
+                    help="also rewrite the marked table in docs/bags.md")
     ap.add_argument("--check", action="store_true",
                     help=f"regenerate the first {CHECK_SECONDS:g} s of each bag in a temporary "
                          "directory and compare bit for bit with bags/ (exit 1 on a difference)")
@@ -277,8 +277,8 @@ def main(argv=None) -> int:
     if not args.no_readme and not args.only:
         table = render_table(rows)
         (args.out / "README.md").write_text(README_HEAD + table)
-        if args.readme_section:       # docs/readme/ belongs to the README's editor: opt-in
-            update_marked(REPO / "docs" / "readme" / "bags.md", table)
+        if args.readme_section:       # docs/bags.md belongs to the README's editor: opt-in
+            update_marked(REPO / "docs" / "bags.md", table)
     if not args.only and total > SIZE_BUDGET_BYTES:
         print(f"make_bundled_bags: error: {total / 1e6:.1f} MB exceeds the 30 MB budget", file=sys.stderr)
         return 1

@@ -13,7 +13,7 @@ topic                  type                                fields
 /testbed/carriage      geometry_msgs/TwistStamped          linear.x V [m/s]
 =====================  ==================================  =================================
 
-Estimator outputs (this package's choice, documented in docs/readme/nodes.md):
+Estimator outputs (this package's choice, documented in docs/nodes.md):
 
 * ``/terra/estimate/<name>`` geometry_msgs/Vector3Stamped: ``x`` = estimate, ``y`` = its
   standard deviation (1 sigma), ``z`` = observability (posterior std / prior std); the unit is part of the name
