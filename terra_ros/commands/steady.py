@@ -5,8 +5,9 @@ model's soil with each trial's own measured normal force as its load, diagnoses 
 residuals, adds the slip-sinkage form chosen inside each held-out fold, and scores before /
 after leave-one-slip-level-out against the repeat scatter and an interpolation baseline.
 Progress goes to stderr; ``--json`` prints the summary on stdout; ``--report DIR`` writes
-report.md, report.json and PNG figures; ``--doc FILE`` writes the same Markdown to FILE with
-its figure links pointing into DIR.
+report.md, report.json and PNG figures; ``--doc FILE`` writes the Markdown to FILE instead of
+DIR/report.md, with its figure links pointing into DIR (provenance-stamped when FILE is a
+registered generated doc, docs/cmu_loop.md).
 """
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def add_parser(sub):
     p.add_argument("--config", required=True, metavar="PRESET",
                    help="preset YAML with a steady: section (e.g. config/cmu_smooth_wheel.yaml)")
     p.add_argument("--report", metavar="DIR", help="write report.md, report.json and figures here")
-    p.add_argument("--doc", metavar="FILE", help="also write the Markdown report to FILE "
-                   "(figures linked into --report DIR)")
+    p.add_argument("--doc", metavar="FILE", help="write the Markdown report to FILE instead of "
+                   "DIR/report.md (figures linked into --report DIR)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--no-other-geometry", action="store_true",
                    help="skip the preset's other geometry (steady.alt_radius_m/alt_width_m)")

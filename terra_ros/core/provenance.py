@@ -57,6 +57,15 @@ REGISTRY: dict[str, Producer] = {p.doc: p for p in (
              ANALYSIS + ("scripts/make_analysis_examples.py",
                          "bags/smooth_W15_i025/*", "bags/g16x10_W15_i025/*"),
              3.0),
+    Producer("docs/cmu_loop.md",
+             ".venv/bin/python -m terra_ros.cli steady "
+             "terra_ros/data/cmu_single_wheel/smooth_wheel_trials.csv --config "
+             "config/cmu_smooth_wheel.yaml --report docs/cmu_loop --doc docs/cmu_loop.md --quiet",
+             ("terra_ros/core/model.py", "terra_ros/core/config.py", "terra_ros/core/effects.py",
+              "terra_ros/core/steady*.py", "terra_ros/core/slip_sinkage.py",
+              "terra_ros/commands/steady.py", "config/cmu_smooth_wheel.yaml",
+              "terra_ros/data/cmu_single_wheel/*.csv"),
+             2.0),
 )}
 
 STAMP_RE = re.compile(r"<!-- provenance: doc=(?P<doc>\S+) fingerprint=(?P<fp>[0-9a-f]{16})"

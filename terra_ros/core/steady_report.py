@@ -293,10 +293,19 @@ def write_report(res: LoopResult, out_dir: Path, command: str, doc: Path | None 
     if res.pressing and res.pressing.get("data") is not None and res.pressing["data"].plates \
             and res.pressing["data"].wheel:
         figure_pressing(res, out_dir / "pressing.png")
-    (out_dir / "report.md").write_text(markdown(res, ".", command))
-    written = [out_dir / "report.md"]
+    written = []
+    if doc is None:              # with --doc the Markdown is the doc (not written twice)
+        (out_dir / "report.md").write_text(markdown(res, ".", command))
+        written.append(out_dir / "report.md")
     if doc is not None:
+        from . import provenance
+
         rel = os.path.relpath(out_dir.resolve(), doc.resolve().parent)
-        doc.write_text(markdown(res, rel, command))
+        text = markdown(res, rel, command)
+        try:                     # a registered generated doc carries its provenance stamp
+            provenance.producer(doc.resolve())
+            provenance.write_stamped(doc.resolve(), text)
+        except provenance.ProvenanceError:
+            doc.write_text(text)
         written.append(doc)
     return written
