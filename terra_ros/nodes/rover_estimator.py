@@ -29,13 +29,15 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from ..core.config import SoilParams, _coerce, read_yaml_file
 from ..core.rover_config import WHEEL_NAMES, load_rover_config
 from ..core.rover_estimator import RoverEstimator, RoverEstimatorOptions
-from . import msgs, node_main, resolve_config, usage
+from . import node_main, resolve_config, usage
+from .cdr_fields import CdrError, imu_specific_force, joint_state_velocity_effort
 
 PARAMS = {
     "config": ("rover.yaml", "rover YAML (mass, geometry, wheel, contact, dynamic, soil_prior)"),
@@ -48,6 +50,7 @@ PARAMS = {
     "step_period_s": (0.05, "wall-clock period of the checking timer [s]"),
     "diagnostics_name": ("terra_ros/rover_estimator", "DiagnosticStatus.name prefix"),
 }
+_NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 _LEVEL = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
           "STALE": DiagnosticStatus.STALE}
 
@@ -86,19 +89,24 @@ class RoverEstimatorNode(Node):
                                   wheel_names=self.names)
         self.joint_index = {j: k for k, j in enumerate(self.joints)}
         self.diag_name = str(p["diagnostics_name"])
-        self.create_subscription(JointState, "joint_states", self._on_joint, 100)
-        self.create_subscription(Odometry, "odom", self._on_odom, 50)
-        self.create_subscription(Imu, "imu", self._on_imu, 200)
-        for k, w in enumerate(self.names):
-            self.create_subscription(PointStamped, f"{w}/wheel/sinkage",
-                                     lambda m, k=k: self._on_sinkage(k, m), 20)
-        pub = lambda name: self.create_publisher(Vector3Stamped, name, 10)  # noqa: E731
+        # joint states and IMU arrive at 100-200 Hz: raw, only the fields used are read
+        inputs = [(JointState, "joint_states", self._on_joint, 100, True),
+                  (Odometry, "odom", self._on_odom, 50, False),
+                  (Imu, "imu", self._on_imu, 200, True)]
+        inputs += [(PointStamped, f"{w}/wheel/sinkage", lambda m, k=k: self._on_sinkage(k, m), 20, False)
+                   for k, w in enumerate(self.names)]
+        self.inputs = []
+        for typ, topic, handler, depth, raw in inputs:
+            sub = self.create_subscription(typ, topic, self._make_cb(handler), depth, raw=raw)
+            self.inputs.append((sub, handler))
+        # outputs need no QoS-event handlers: fewer entities in every executor wait
+        pub = lambda name: self.create_publisher(Vector3Stamped, name, 10, event_callbacks=_NO_EVENTS)  # noqa: E731
         self.pub_soil = {n: pub(f"terra/estimate/{n}") for n in ("kphi_prime", "phi_deg", "K_m",
                                                                  "observable_combination")}
         self.pub_wheel = [{n: pub(f"{w}/terra/estimate/{n}") for n in
                            ("slip", "sinkage_m", "drawbar_pull_N", "traction_margin_N")}
                           for w in self.names]
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=_NO_EVENTS)
         self.bad_messages = 0
         self.latest = -math.inf
         self.stream_t: dict[str, float] = {}
@@ -108,6 +116,35 @@ class RoverEstimatorNode(Node):
                                f"{prior.phi_deg:g} deg, K = {prior.K_m:g} m; wheels {self.names}")
 
     # -- inputs --------------------------------------------------------------------------------
+    def _make_cb(self, handler):
+        def cb(msg):
+            handler(msg)
+            self._drain()
+        return cb
+
+    def _drain(self, budget: int = 500) -> None:
+        """Take what else is queued on the inputs, one per input in turn.
+
+        The executor hands a subscription one message per wait; at ~400 messages a second that
+        wait, not the estimator, is most of a Python node's cost.  Taking the queued messages
+        here (as the executor does, ``Subscription.handle.take_message``) keeps the inputs
+        interleaved; ``budget`` bounds one call so the timer still runs.
+        """
+        while budget > 0:
+            got = 0
+            for sub, handler in self.inputs:
+                try:
+                    with sub.handle:
+                        info = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:           # destroyed / shutting down: the executor will see it
+                    return
+                if info is not None:
+                    handler(info[0])
+                    got += 1
+            if not got:
+                return
+            budget -= got
+
     def _seen(self, t: float, stream: str) -> float:
         self.latest = max(self.latest, t)
         self.stream_t[stream] = max(self.stream_t.get(stream, -math.inf), t)
@@ -126,22 +163,35 @@ class RoverEstimatorNode(Node):
         live = [v for v in self.stream_t.values() if v >= self.latest - 1.0]
         return min(live) if live else self.latest
 
-    def _on_joint(self, m: JointState) -> None:
-        t = self._seen(_sec(m.header.stamp), "joint")
-        for i, name in enumerate(m.name):
+    def _on_joint(self, raw: bytes) -> None:
+        try:
+            t, names, velocity, effort = joint_state_velocity_effort(raw)
+        except CdrError as exc:
+            self._bad(f"joint_states: {exc}")
+            return
+        t = self._seen(t, "joint")
+        for i, name in enumerate(names):
             k = self.joint_index.get(name)
             if k is None:
                 continue
-            vel = m.velocity[i] if i < len(m.velocity) else math.nan
-            eff = m.effort[i] if i < len(m.effort) else math.nan
+            vel = velocity[i] if i < len(velocity) else math.nan
+            eff = effort[i] if i < len(effort) else math.nan
             self.est.add_joint(t, k, float(vel), float(eff))
+
+    def _bad(self, what: str) -> None:
+        self.bad_messages += 1
+        self.get_logger().warning(f"malformed message ignored: {what}", throttle_duration_sec=5.0)
 
     def _on_odom(self, m: Odometry) -> None:
         self.est.add_odom(self._seen(_sec(m.header.stamp), "odom"), float(m.twist.twist.linear.x))
 
-    def _on_imu(self, m: Imu) -> None:
-        self.est.add_imu(self._seen(_sec(m.header.stamp), "imu"), float(m.linear_acceleration.x),
-                         float(m.linear_acceleration.z))
+    def _on_imu(self, raw: bytes) -> None:
+        try:
+            t, ax, az = imu_specific_force(raw)
+        except CdrError as exc:
+            self._bad(f"imu: {exc}")
+            return
+        self.est.add_imu(self._seen(t, "imu"), ax, az)
 
     def _on_sinkage(self, k: int, m: PointStamped) -> None:
         self.est.add_sinkage(self._seen(_sec(m.header.stamp), f"sinkage{k}"), k, float(m.point.z))
