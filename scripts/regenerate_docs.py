@@ -25,10 +25,12 @@ from terra_ros.core import provenance  # noqa: E402
 
 
 def argv_of(command: str) -> list[str]:
-    """The producer's command with `.venv/bin/python` replaced by this interpreter."""
+    """The producer's command run by this interpreter (`.venv/bin/python`, `terra-ros`)."""
     argv = shlex.split(command)
     if argv and argv[0].endswith("bin/python"):
         argv[0] = sys.executable
+    elif argv and argv[0].endswith("bin/terra-ros"):
+        argv[:1] = [sys.executable, "-m", "terra_ros.cli"]
     return argv
 
 

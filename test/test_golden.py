@@ -3,7 +3,8 @@ their own producers and compared with what is committed.
 
 * every bundled bag: its first 2 s made again by scripts/make_bundled_bags.py (same seed,
   same settle) and compared bit for bit, with its /testbed/config and the prior offset;
-* docs/reproduction.md: scripts/reproduce_tables.py re-run, compared byte for byte;
+* docs/reproduction.md: scripts/reproduce_tables.py re-run, compared byte for byte (but
+  for its provenance line, which test_provenance checks);
 * one analysis example (docs/analysis_examples/bundled_smooth_W15_i025_classic) re-run by
   scripts/make_analysis_examples.py and compared (report.json without its wall time,
   report.md without the command line and the timing line).
@@ -21,6 +22,7 @@ import numpy as np
 import pytest
 
 from terra_ros.core import bagio
+from terra_ros.core import provenance as pv
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -88,7 +90,9 @@ def test_reproduction_doc_regenerates_byte_for_byte(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "reproduce_tables.py"), "--out", str(out),
                         "--workers", "2"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    new, old = out.read_bytes(), (REPO / "docs" / "reproduction.md").read_bytes()
+    # byte for byte but for the provenance line (test_provenance checks that one)
+    new, old = (pv.STAMP_RE.sub("", p.read_text()).encode()
+                for p in (out, REPO / "docs" / "reproduction.md"))
     assert new == old, "docs/reproduction.md is stale: run `.venv/bin/python scripts/reproduce_tables.py`"
 
 

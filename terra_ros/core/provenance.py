@@ -40,6 +40,7 @@ class Producer:
     command: str              # shell command (from the repo root) that regenerates it
     inputs: tuple[str, ...]   # repo-relative files or glob patterns
     minutes: float = 1.0      # rough cost of the command on an idle 2-core machine
+    also_writes: tuple[str, ...] = ()   # other files (globs) the command writes with the doc
 
 
 REGISTRY: dict[str, Producer] = {p.doc: p for p in (
@@ -56,7 +57,7 @@ REGISTRY: dict[str, Producer] = {p.doc: p for p in (
              ".venv/bin/python scripts/make_analysis_examples.py",
              ANALYSIS + ("scripts/make_analysis_examples.py",
                          "bags/smooth_W15_i025/*", "bags/g16x10_W15_i025/*"),
-             3.0),
+             3.0, ("docs/analysis_examples/*/*",)),
     Producer("docs/cmu_loop.md",
              ".venv/bin/python -m terra_ros.cli steady "
              "terra_ros/data/cmu_single_wheel/smooth_wheel_trials.csv --config "
@@ -65,7 +66,7 @@ REGISTRY: dict[str, Producer] = {p.doc: p for p in (
               "terra_ros/core/steady*.py", "terra_ros/core/slip_sinkage.py",
               "terra_ros/commands/steady.py", "config/cmu_smooth_wheel.yaml",
               "terra_ros/data/cmu_single_wheel/*.csv"),
-             2.0),
+             2.0, ("docs/cmu_loop/*",)),
 )}
 
 STAMP_RE = re.compile(r"<!-- provenance: doc=(?P<doc>\S+) fingerprint=(?P<fp>[0-9a-f]{16})"
@@ -121,6 +122,17 @@ def write_stamped(path, text: str, doc=None) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(stamp_text(text, path if doc is None else doc))
+    return path
+
+
+def write_doc(path, text: str) -> Path:
+    """Write ``text`` to ``path``, stamped when ``path`` is a registered doc (a producer's
+    ``--out``/``--doc`` elsewhere is written as given)."""
+    path = Path(path)
+    if _key(path) in REGISTRY:
+        return write_stamped(path, text)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
     return path
 
 
