@@ -37,13 +37,19 @@ def test_two_simulators_into_one_estimator_is_an_error_naming_both(ros_domain, t
     m = Monitor(ros_domain)
     try:
         est = start_node("estimator", {}, env, log=logs[0])
-        sim_a = start_node("wheel_sim", {**SIM, "seed": 1}, env, log=logs[1], name="sim_a")
+        # a params file keyed /** applies under another node name (-r __node:=sim_a)
+        pfile = tmp_path / "sim.yaml"
+        pfile.write_text("/**:\n  ros__parameters:\n    slip: 0.35\n    load_N: 17.0\n")
+        sim_a = start_node("wheel_sim", {k: v for k, v in SIM.items() if k not in ("slip", "load_N")}
+                           | {"seed": 1}, env, log=logs[1], name="sim_a", params_file=pfile)
         def accepted():
             d = m.diagnostics[-1] if m.diagnostics else None
             return int(d["values"]["samples_accepted"]) if d else 0
         assert m.wait_for(lambda: accepted() > 500, timeout=120), \
             f"the estimator took no samples from one simulator; logs in {tmp_path}"
         resets_before = int(m.diagnostics[-1]["values"]["resets"])
+        assert m.wait_for(lambda: m.truth, timeout=30)
+        assert m.truth["slip"] == 0.35 and m.truth["load_N"] == 17.0 and m.truth["node"] == "/sim_a"
 
         sim_b = start_node("wheel_sim", {**SIM, "seed": 2, "slip": 0.3}, env, log=logs[2],
                            name="sim_b")

@@ -59,4 +59,13 @@ def test_two_wheels_in_two_namespaces_each_estimate_their_own(ros_domain, tmp_pa
             # each estimator's status is its own, named after its namespace
             d = m.diagnostics[-1]
             assert d["values"]["received " + msgs.resolve(msgs.WRENCH_TOPIC, rig.namespace)] != "0"
-        assert rig.alive()
+        # what `ros2 param describe /w1/wheel_sim slip` shows: the range and the description
+        slip_d, seed_d = r1.monitor.describe_parameters("wheel_sim", ["slip", "seed"], timeout=60)
+        (rng,) = slip_d.floating_point_range
+        assert (rng.from_value, rng.to_value) == (0.0, 0.999) and "slip ratio" in slip_d.description
+        assert seed_d.integer_range[0].from_value == 0 and seed_d.description
+        (est_d,) = r2.monitor.describe_parameters("estimator", ["publish_rate_Hz"], timeout=60)
+        assert est_d.floating_point_range[0].to_value == 1000.0
+        (res,) = r1.monitor.set_parameters("wheel_sim", {"slip": 1.2}, timeout=60)
+        assert not res.successful                       # refused against the range
+        assert r1.alive() and r2.alive()

@@ -258,6 +258,19 @@ class Monitor:
         finally:
             self.node.destroy_client(client)
 
+    def describe_parameters(self, node: str, names, timeout: float = 10.0) -> list:
+        """ParameterDescriptors of a running node (what ``ros2 param describe`` shows)."""
+        from rcl_interfaces.srv import DescribeParameters
+
+        client = self.node.create_client(DescribeParameters, msgs.resolve(node, self.namespace)
+                                         + "/describe_parameters")
+        try:
+            req = DescribeParameters.Request()
+            req.names = list(names)
+            return list(self._call(client, req, timeout).descriptors)
+        finally:
+            self.node.destroy_client(client)
+
     def reset_estimator(self, node: str = "estimator", timeout: float = 10.0):
         client = self.node.create_client(Trigger, msgs.resolve(node, self.namespace) + "/reset")
         try:
