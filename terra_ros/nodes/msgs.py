@@ -32,15 +32,18 @@ from geometry_msgs.msg import PointStamped, TwistStamped, Vector3Stamped, Wrench
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-# Relative names (CONTRACT.md "Several wheels"): at the root namespace they resolve to the
-# contract's /wheel/wrench ...; under a namespace (-r __ns:=/fl) to /fl/wheel/wrench ...
-WRENCH_TOPIC = "wheel/wrench"
-SINKAGE_TOPIC = "wheel/sinkage"
-JOINT_TOPIC = "wheel/joint_states"
-CARRIAGE_TOPIC = "testbed/carriage"
-CONFIG_TOPIC = "testbed/config"
-TRUTH_TOPIC = "sim/truth"
-MEASUREMENT_TOPICS = (WRENCH_TOPIC, SINKAGE_TOPIC, JOINT_TOPIC, CARRIAGE_TOPIC)
+from ..core import samples
+
+# Relative names, from the one home of the sample contract (core/samples.py; CONTRACT.md
+# "Several wheels"): at the root namespace they resolve to the contract's /wheel/wrench ...;
+# under a namespace (-r __ns:=/fl) to /fl/wheel/wrench ...
+WRENCH_TOPIC = samples.WRENCH
+SINKAGE_TOPIC = samples.SINKAGE
+JOINT_TOPIC = samples.JOINTS
+CARRIAGE_TOPIC = samples.CARRIAGE
+CONFIG_TOPIC = samples.CONFIG
+TRUTH_TOPIC = samples.SIM_TRUTH
+MEASUREMENT_TOPICS = tuple(samples.MEASUREMENT_TOPICS)
 ESTIMATE_PREFIX = "terra/estimate/"
 PREDICTED_WRENCH_TOPIC = "terra/predicted/wrench"
 PREDICTED_SINKAGE_TOPIC = "terra/predicted/sinkage"
@@ -50,9 +53,9 @@ RESIDUAL_SINKAGE_TOPIC = "terra/residual/sinkage"
 #: namespace), one /clock
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
-WHEEL_JOINT = "wheel"
-WHEEL_FRAME = "wheel"
-TESTBED_FRAME = "testbed"
+WHEEL_JOINT = samples.WHEEL_JOINT
+WHEEL_FRAME = samples.WHEEL_FRAME
+TESTBED_FRAME = samples.TESTBED_FRAME
 
 #: /testbed/config and /sim/truth: reliable, transient local (late joiners get the last one)
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
