@@ -13,7 +13,6 @@ the sinkage topic and once without.  Printed per mode: k'phi within 15 %, truth 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time

@@ -131,3 +131,20 @@ def test_impossible_rover_start_is_one_line(node, params, line, ros_env):
     r = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=60)
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith(line), r.stderr
+
+
+def test_rover_launch_file_starts_both_nodes_with_their_params(ros_env, repo_root):
+    """launch/rover.launch.yaml read by `terra-ros launch --print` (no DDS): both nodes, the
+    params files it names exist, and with_sinkage reaches the simulator."""
+    r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "launch", str(repo_root / "launch" / "rover.launch.yaml"),
+                        "with_sinkage:=false", "namespace:=r1", "--print"], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = [x for x in r.stdout.splitlines() if x and not x.startswith("#")]
+    assert len(lines) == 2
+    sim, est = lines
+    assert "rover_sim" in sim and "publish_sinkage:=false" in sim and "__ns:=/r1" in sim
+    assert "rover_estimator" in est and "__ns:=/r1" in est
+    for cmd in lines:
+        params = cmd.split("--params-file ")[1].split()[0]
+        assert os.path.isfile(params) and yaml.safe_load(open(params))["/**"]["ros__parameters"]

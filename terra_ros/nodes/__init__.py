@@ -168,3 +168,30 @@ def spin_node(make_node, prog: str, argv: list[str] | None = None) -> int:
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0
+
+
+def drain_queued(inputs, budget: int) -> int:
+    """Take what is queued on several subscriptions, one message per subscription in turn.
+
+    ``inputs`` is a list of (subscription, handler).  The executor hands a subscription one
+    message per wait; at hundreds of messages a second that wait costs more than the work.
+    Taking the queued messages (as the executor does, ``Subscription.handle.take_message``)
+    keeps the inputs interleaved; ``budget`` bounds one call so timers still run.  Returns the
+    number of messages taken.
+    """
+    taken = 0
+    while taken < budget:
+        got = 0
+        for sub, handler in inputs:
+            try:
+                with sub.handle:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:           # destroyed / shutting down: the executor will see it
+                return taken
+            if info is not None:
+                handler(info[0])
+                got += 1
+        if not got:
+            break
+        taken += got
+    return taken

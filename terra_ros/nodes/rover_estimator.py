@@ -36,7 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from ..core.config import SoilParams, _coerce, read_yaml_file
 from ..core.rover_config import WHEEL_NAMES, load_rover_config
 from ..core.rover_estimator import RoverEstimator, RoverEstimatorOptions
-from . import node_main, resolve_config, usage
+from . import drain_queued, node_main, resolve_config, usage
 from .cdr_fields import CdrError, imu_specific_force, joint_state_velocity_effort
 
 PARAMS = {
@@ -122,28 +122,9 @@ class RoverEstimatorNode(Node):
             self._drain()
         return cb
 
-    def _drain(self, budget: int = 500) -> None:
-        """Take what else is queued on the inputs, one per input in turn.
-
-        The executor hands a subscription one message per wait; at ~400 messages a second that
-        wait, not the estimator, is most of a Python node's cost.  Taking the queued messages
-        here (as the executor does, ``Subscription.handle.take_message``) keeps the inputs
-        interleaved; ``budget`` bounds one call so the timer still runs.
-        """
-        while budget > 0:
-            got = 0
-            for sub, handler in self.inputs:
-                try:
-                    with sub.handle:
-                        info = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception:           # destroyed / shutting down: the executor will see it
-                    return
-                if info is not None:
-                    handler(info[0])
-                    got += 1
-            if not got:
-                return
-            budget -= got
+    def _drain(self) -> None:
+        """Take what else is queued on the inputs (~400 messages a second arrive)."""
+        drain_queued(self.inputs, 500)
 
     def _seen(self, t: float, stream: str) -> float:
         self.latest = max(self.latest, t)
