@@ -38,6 +38,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from terra_ros.core import steady as st  # noqa: E402
+from terra_ros.core import testbed  # noqa: E402
 from terra_ros.core.testbed import static_sinkage  # noqa: E402
 
 TRIALS = REPO / "terra_ros" / "data" / "cmu_single_wheel" / "smooth_wheel_trials.csv"
@@ -72,6 +73,8 @@ def solve_ratio(repeat: int = 5) -> dict:
         t0 = time.perf_counter()
         tab = st.steady_state(tr, cfg.wheel, mp, s.nodes, s.grid_points)["z_contact_m"]
         t_tab.append(time.perf_counter() - t0)
+        if hasattr(testbed, "clear_cache"):
+            testbed.clear_cache()          # the per-process memo would hand back old roots
         t0 = time.perf_counter()
         root = np.array([static_sinkage(replace(cfg, contact=mp.contact), slip=float(tr.level_slip[lv]),
                                         load_N=float(w))
