@@ -271,6 +271,9 @@ def summary(res: LoopResult) -> dict:
         "heldout_rms": {"before": st.rms_error(res.heldout_before.pred, res.trials),
                         "after": st.rms_error(res.heldout_after.pred, res.trials)},
         "heldout_forms_chosen": {f"{x:.3f}": c for x, c in zip(res.trials.level_slip, chosen)},
+        "heldout_inner_scores": {f"{x:.3f}": {_name(k): v for k, v in sc.items()}
+                                 for x, sc in zip(res.trials.level_slip,
+                                                  res.heldout_after.inner_scores)},
         "heldout_rms_each_form_diagnostic": res.per_form_heldout,
         "baseline_rms": res.baseline,
         "baseline_rms_extrapolated": res.baseline_extrapolated,

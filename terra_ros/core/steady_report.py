@@ -173,8 +173,18 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     for name, ok, fig in checks:
         a(f"| {name} | {'MET' if ok else 'NOT MET'} | {fig} |")
     a("")
-    a("Forms chosen inside the folds (held-out slip: form): "
-      + ", ".join(f"{k}: {v}" for k, v in s["heldout_forms_chosen"].items()) + ".\n")
+    a("Forms chosen inside the folds (held-out slip: form), with the inner scores on the "
+      "fold's training levels (mean squared scaled error, lowest wins):\n")
+    names = list(next(iter(s["heldout_inner_scores"].values()), {}))
+    if names:
+        a("| held-out slip | chosen | " + " | ".join(names) + " |\n|---|---|"
+          + "---|" * len(names))
+        for k, v in s["heldout_inner_scores"].items():
+            a(f"| {k} | {s['heldout_forms_chosen'][k]} | "
+              + " | ".join(f"{v[n]:.2f}" for n in names) + " |")
+        a("")
+    else:
+        a(", ".join(f"{k}: {v}" for k, v in s["heldout_forms_chosen"].items()) + ".\n")
     a("Per slip level, held-out RMS error of the sinkage [mm] (before / after / interpolation):\n")
     base = st.interpolation_baseline(tr)
     a("| slip | before | after | interpolation |\n|---|---|---|---|")
