@@ -50,6 +50,7 @@ def run(args) -> int:
     print(f"terra-ros launch {path}: {len(procs)} node(s): "
           + ", ".join(n.full_name for n in nodes) + " (Ctrl-C stops)", file=sys.stderr, flush=True)
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)        # also when started with SIGINT ignored (&)
     try:
         while True:
             for n, p in zip(nodes, procs):

@@ -133,6 +133,21 @@ def local_env(domain_id: int | None = None) -> dict:
     return env
 
 
+def spin_in_thread(node, context):
+    """(executor, thread): ``node`` spun by its own executor in a daemon thread."""
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin():
+        try:
+            executor.spin()
+        except Exception:       # shutdown while spinning
+            pass
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    return executor, thread
+
+
 # -- the monitor node ----------------------------------------------------------------------------
 class Monitor:
     """Collects what the estimator and the simulator publish (thread-safe enough: appends)."""
@@ -166,16 +181,7 @@ class Monitor:
         self.node.create_subscription(DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, self._on_diag, 50)
         self.node.create_subscription(WrenchStamped, msgs.RESIDUAL_WRENCH_TOPIC, self._on_residual, 100)
         self._pubs = None
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:       # shutdown while spinning
-            pass
+        self.executor, self._thread = spin_in_thread(self.node, self.context)
 
     # -- callbacks
     def _est_cb(self, name):
@@ -333,16 +339,7 @@ class RateCounter:
         self.counting = False
         self.node.create_subscription(WrenchStamped, msgs.WRENCH_TOPIC, self._cb,
                                       qos_profile_sensor_data)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:       # shutdown while spinning
-            pass
+        self.executor, self._thread = spin_in_thread(self.node, self.ctx)
 
     def _cb(self, m):
         if self.counting:
