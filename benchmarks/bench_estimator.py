@@ -1,37 +1,58 @@
 """Speed of the online estimator (prints figures; never a timed unit test).
 
-* offline real-time factor: :func:`estimate_arrays` over a 1 kHz, 20 s simulated data set
-  (smooth wheel 15 N, slip 0.5, sensor model on; and the 16x10 grouser wheel at 48 N);
-* live cost: wall time of each ``OnlineEstimator.update(Sample)`` call, median and p99,
-  and the cost of the calls that run a filter step (every 1/update_rate_Hz of data).
+Against the pre-issue-9 implementation (benchmarks/_estimator_v0.py, a deliberate
+duplicate kept for this comparison) in the same run, on the same data: contract-only
+sources (terra_ros.core.synth: undeclared eta/filter, soil_prior off the truth), a smooth
+wheel at 15 N and a 16x10 grouser wheel at 48 N, 1 kHz, ``--duration`` s.
 
-With ``--accuracy`` it also prints the accuracy (at t = 10 s) and the consistency (fraction
-of published estimates whose +-2 sigma band holds the simulator's truth, t >= 4 s) for the
-target cases, and the observability of (phi, K) at one slip and over a sweep.
+* offline real-time factor of :func:`estimate_arrays` (CPU time, median and min-max of
+  ``--repeat`` runs);
+* live cost: CPU share of one core at 1 kHz input of the per-sample path
+  ``OnlineEstimator.update(Sample)`` (what the node calls), median per-sample cost.
+
+With ``--accuracy`` it also prints accuracy/consistency for the target cases (priors off
+the truth) and the observability of (phi, K); ``--bundled`` estimates every bundled bag.
 
 Run: .venv/bin/python benchmarks/bench_estimator.py [--duration 20] [--repeat 3] [--accuracy]
 """
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import yaml
 
-from terra_ros.core.config import config_from_contract_yaml, contract_config_dict, load_config
-from terra_ros.core.estimator import EstimatorParams, OnlineEstimator, Sample, estimate_arrays
-from terra_ros.core.testbed import simulate
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _estimator_v0 as v0  # noqa: E402
+from terra_ros.core import synth  # noqa: E402
+from terra_ros.core.config import config_from_contract_yaml, contract_config_dict, load_config  # noqa: E402
+from terra_ros.core.estimator import EstimatorParams, OnlineEstimator, Sample, estimate_arrays  # noqa: E402
+from terra_ros.core.testbed import simulate  # noqa: E402
 
 CASES = (("smooth 15 N, slip 0.5", "config/smooth_wheel.yaml", 15.0, 0.5, None),
          ("grouser 16x10 48 N, slip 0.5", "config/grouser_16x10.yaml", 48.0, 0.5, 1.15))
+SOURCES = (("smooth 15 N", synth.SourceDraw("smooth", 70.0, 30.0, 0.025, 0.6, True, (1, -1, 1),
+                                             0.5, 15.0, 1)),
+           ("grouser 16x10 48 N", synth.SourceDraw("grouser", 90.0, 27.0, 0.02, 1.1, True,
+                                                    (-1, 1, -1), 0.5, 48.0, 2)))
+
+
+def _cpu(fn):
+    t0 = time.process_time()
+    fn()
+    return time.process_time() - t0
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--repeat", type=int, default=3, help="best of N for the offline factor")
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--accuracy", action="store_true", help="also print accuracy/consistency")
     ap.add_argument("--bundled", action="store_true",
                     help="also estimate every bundled bag (bags/) and compare with its /sim/truth")
@@ -41,41 +62,35 @@ def main() -> None:
     if args.bundled:
         bundled()
     params = EstimatorParams()
-    print(f"estimator: filterpy UKF, {params.update_rate_Hz:g} Hz filter updates, 1 kHz input")
-    for label, preset, load, slip, eta in CASES:
-        cfg = load_config(preset).with_overrides(load_N=load, slip=slip, eta=eta)
-        cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
-        blk = simulate(cfg, duration_s=args.duration, seed=1)
-        decl = config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
-        walls = []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            estimate_arrays(decl, blk, params)
-            walls.append(time.perf_counter() - t0)
-        wall = min(walls)
-        print(f"{label}: offline {args.duration:g} s of 1 kHz data in {wall:.3f} s "
-              f"-> real-time factor {args.duration / wall:.1f}x (best of {args.repeat}; "
-              f"median {args.duration / float(np.median(walls)):.1f}x)")
-        # live path: one Sample object per call, as the node does
-        est = OnlineEstimator(decl, params)
-        rows = [Sample(*map(float, r)) for r in zip(*(getattr(blk, f) for f in Sample._fields))]
-        cost = np.empty(len(rows))
-        step = np.zeros(len(rows), bool)
-        for i, s in enumerate(rows):
-            t0 = time.perf_counter()
-            r = est.update(s)
-            cost[i] = time.perf_counter() - t0
-            step[i] = r.new_estimate
-        us = cost * 1e6
-        print(f"  live update(): median {np.median(us):.1f} us, p99 {np.percentile(us, 99):.1f} us, "
-              f"max {us.max():.0f} us per sample; filter-step calls ({step.sum()}): median "
-              f"{np.median(us[step]):.0f} us, p99 {np.percentile(us[step], 99):.0f} us; "
-              f"mean load at 1 kHz {us.mean() / 1e3 * 100:.1f} % of one core")
-        t0 = time.perf_counter()
-        for _ in range(200):
-            est._estimate_cache = None
-            est.estimate()
-        print(f"  estimate(): {(time.perf_counter() - t0) / 200 * 1e6:.0f} us per call")
+    print(f"estimator: filterpy UKF, {params.update_rate_Hz:g} Hz filter updates, 1 kHz input, "
+          f"{args.duration:g} s per source; load average {os.getloadavg()[0]:.1f} "
+          f"(CPU times, so the load matters less than for wall times)")
+    for label, d in SOURCES:
+        cfg, blk = synth.simulate_source(d, duration_s=args.duration)
+        decl = synth.declared_config(synth.contract_document(cfg, d))
+        arrays = synth.drop_channels(blk, "all")
+        rtf = {}
+        for name, fn in (("new", lambda: estimate_arrays(decl, arrays, params)),
+                         ("old", lambda: v0.estimate_arrays(decl, arrays))):
+            cpu = np.array([_cpu(fn) for _ in range(args.repeat)])
+            rtf[name] = args.duration / cpu
+        print(f"{label}: offline real-time factor new {np.median(rtf['new']):.0f}x "
+              f"({rtf['new'].min():.0f}-{rtf['new'].max():.0f}), old {np.median(rtf['old']):.0f}x "
+              f"({rtf['old'].min():.0f}-{rtf['old'].max():.0f}); new/old "
+              f"{np.median(rtf['new']) / np.median(rtf['old']):.2f}")
+        rows = [tuple(map(float, r)) for r in zip(*(getattr(blk, f) for f in Sample._fields))]
+        share = {}
+        for name, cls, S in (("new", OnlineEstimator, Sample), ("old", v0.OnlineEstimator, v0.Sample)):
+            vals = []
+            for _ in range(args.repeat):
+                est = cls(decl)
+                samples = [S(*r) for r in rows]
+                vals.append(_cpu(lambda: [est.update(x) for x in samples]) / args.duration)
+            share[name] = np.array(vals) * 100
+        print(f"  live per-sample path at 1 kHz: new {np.median(share['new']):.1f} % of one core "
+              f"({share['new'].min():.1f}-{share['new'].max():.1f}), old "
+              f"{np.median(share['old']):.1f} % ({share['old'].min():.1f}-{share['old'].max():.1f}); "
+              f"new/old {np.median(share['new']) / np.median(share['old']):.2f}")
 
 
 def _truth(cfg, blk, t, phase):
@@ -116,14 +131,18 @@ def accuracy() -> None:
     from terra_ros.core.estimator import observability, simulate_slip_sweep
 
     def declared(cfg):
-        return config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
+        """The run's document with its soil_prior off the truth (k'phi -30 %, phi +4, K +40 %)."""
+        doc = contract_config_dict(cfg)
+        doc["soil_prior"].update(kphi_prime=0.7 * cfg.soil.kphi_prime, phi_deg=cfg.soil.phi_deg + 4.0,
+                                 K_m=1.4 * cfg.soil.K_m)
+        return config_from_contract_yaml(yaml.safe_dump(doc))
 
     for label, preset, load, slip, eta in CASES:
         cfg = load_config(preset).with_overrides(load_N=load, slip=slip, eta=eta)
         cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
         blk = simulate(cfg, duration_s=14, seed=3)
         _, hist = estimate_arrays(declared(cfg), blk)
-        _report(label + " (truth = preset soil)", cfg, blk, hist, 10.0, 4.0)
+        _report(label + " (prior off the preset soil)", cfg, blk, hist, 10.0, 4.0)
     rng = np.random.default_rng(20261212)
     for k in range(3):
         soil = {"kphi_prime": float(rng.uniform(45.0, 120.0)), "phi_deg": float(rng.uniform(24.0, 34.0)),
@@ -132,7 +151,7 @@ def accuracy() -> None:
         base = replace(base, sensor=replace(base.sensor, enabled=True))
         cfg = replace(base, soil=replace(base.soil, **soil))
         blk = simulate_slip_sweep(cfg, (0.1, 0.4, 0.7, 0.9), 5.0, seed=7)
-        _, hist = estimate_arrays(declared(base), blk)       # prior = preset soil
+        _, hist = estimate_arrays(declared(cfg), blk)        # prior off the truth
         s = ", ".join(f"{a}={b:.4g}" for a, b in soil.items())
         _report(f"random soil {k} ({s}), smooth 15 N, slip 0.1/0.4/0.7/0.9 x 5 s", cfg, blk, hist,
                 20.0, 17.0, phase=False)

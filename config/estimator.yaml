@@ -1,63 +1,69 @@
 # Online estimator tuning: terra_ros.core.estimator.EstimatorParams (SI units, stds 1 sigma).
 # Load with EstimatorParams.from_yaml(path); unknown keys and impossible values raise ConfigError.
 # These are the built-in defaults; `terra-ros estimate BAG --params FILE` takes a modified copy.
+# Options are grouped (docs/estimator.md); the flat keys of earlier versions still load.
 estimator:
-  update_rate_Hz: 25.0   # filter updates (samples are block-averaged)
-  # priors around the declared soil_prior / declared dynamic model
-  kphi_prior_rel_std: 0.5   # std of ln k'phi
-  phi_prior_std_deg: 5.0
-  K_prior_rel_std: 0.6   # std of ln K
-  amplitude_prior_Pa: 0.0   # 0: from the declared dynamic model (Eq. 4.21/5.8)
-  amplitude_prior_rel_std: 1.0   # std of each of p1, p2 relative to the prior A
-  amplitude_floor_Pa: 100.0   # minimum prior std of p1, p2
-  wavenumber_prior_rel_std: 0.05
-  # process noise (random walks), per sqrt(second)
-  q_kphi_rel: 0.003
-  q_phi_deg: 0.02
-  q_K_rel: 0.005
-  q_amplitude_rel: 0.03   # on p1, p2 relative to the prior A
-  q_wavenumber_rel: 0.001
-  # measurement noise: white sensor noise per sample at the declared rate ...
-  drawbar_pull_noise_N: 0.2
-  normal_force_noise_N: 0.5
-  torque_noise_Nm: 0.02
-  # ... plus a model-error floor per filter update
-  # (absolute floors, and a part proportional to the declared normal load W: forces
-  # W * model_error_rel, torque W * r * model_error_rel)
-  drawbar_pull_floor_N: 0.05
-  normal_force_floor_N: 0.05
-  torque_floor_Nm: 0.005
-  model_error_rel: 0.005
-  # slowly varying offsets of (DP, Fz, T) as states: prior std bias_rel * (W, W, W r),
-  # random walk q_bias_rel of that per sqrt(s); 0 disables the three states
-  bias_rel: 0.02
-  q_bias_rel: 0.2
-  reopen_bias_on_slip_change: false   # True: offsets belong to one slip
-  # structural model error, added to the published stds (relative unless named _deg)
-  kphi_std_floor_rel: 0.005
-  phi_std_floor_deg: 1.0
-  K_std_floor_rel: 0.1
-  amplitude_std_floor_rel: 0.04
-  omega_std_floor_rel: 0.003
-  adaptive_noise: true   # scale R by the running NIS when it exceeds 1
-  nis_time_constant_s: 2.0
-  # observability handling
-  held_fraction: 0.5   # posterior/prior std above this: "held at prior"
-  slip_change_threshold: 0.03   # re-open omega/A when slip moves this much
-  nis_gate: 30.0   # NIS above this down-weights the update
-  # robustness / health
-  reset_jump_s: 1.0   # a backwards stamp jump beyond this resets
-  silence_s: 2.0   # no samples for this long -> WARN "no data"
-  rejected_warn_window_s: 5.0   # WARN for this much data after a rejection
-  nis_warn: 25.0   # running NIS per channel above this -> WARN
-  noise_inflation_warn: 10.0   # adaptive R scale above this -> WARN
-  max_noise_inflation: 30.0   # cap of the adaptive R scale
-  reopen_nis: 4.0   # running NIS/channel above this widens the soil
-  mismatch_sigma: 3.5   # a state this many prior stds away -> WARN
-  # sigma points (Van der Merwe)
-  alpha: 1.0
-  beta: 2.0
-  kappa: 0.0
-  quadrature_nodes: 12
-  ripple_gains_at_mean: true   # the ripple does not inform the soil (see _hx_batch)
-  grouser_shape_harmonics: 4   # Fourier terms of the grouser amplitude modulation
+  filter:
+    update_rate_Hz: 25.0          # filter updates (samples are block-averaged)
+    alpha: 1.0                    # Van der Merwe sigma points
+    beta: 2.0
+    kappa: 0.0
+    quadrature_nodes: 12          # Gauss-Legendre nodes per contact sub-interval
+    ripple_gains_at_mean: true    # the ripple does not inform the soil
+    grouser_shape_harmonics: 4    # Fourier terms of the grouser amplitude modulation
+  priors:                         # around the declared soil_prior / declared dynamic model
+    kphi_prior_rel_std: 0.5       # std of ln k'phi
+    phi_prior_std_deg: 5.0
+    K_prior_rel_std: 0.6          # std of ln K
+    amplitude_prior_Pa: 0.0       # 0: from the declared dynamic model (Eq. 4.21/5.8)
+    amplitude_prior_rel_std: 1.0  # std of each of p1, p2 relative to the prior A
+    amplitude_floor_Pa: 100.0     # minimum prior std of p1, p2
+    wavenumber_prior_rel_std: 0.05
+    estimate_eta: true            # rear ratio eta (Eq. 3.15) as a state (never declared)
+    eta_prior_std: 0.3            # around contact.eta of the document (default 0.85)
+    sinkage_prior_rel_std: 0.5    # std of ln z when the source measures no sinkage
+    bias_rel: 0.02                # model-error offsets of (DP, Fz, T): std bias_rel x (W, W, W r); 0: off
+  process:                        # random walks, per sqrt(second)
+    q_kphi_rel: 0.003
+    q_phi_deg: 0.02
+    q_K_rel: 0.005
+    q_amplitude_rel: 0.03         # on p1, p2 relative to the prior A
+    q_wavenumber_rel: 0.001
+    q_bias_rel: 0.2
+    q_eta: 0.002
+    q_sinkage_rel: 0.05
+    reopen_bias_on_slip_change: false   # true: offsets belong to one slip
+  noise:
+    drawbar_pull_noise_N: 0.2     # white sensor noise per sample at the declared rate ...
+    normal_force_noise_N: 0.5
+    torque_noise_Nm: 0.02
+    drawbar_pull_floor_N: 0.05    # ... plus a model-error floor per filter update
+    normal_force_floor_N: 0.05
+    torque_floor_Nm: 0.005
+    model_error_rel: 0.005        # and W x model_error_rel (torque W r x)
+    kphi_std_floor_rel: 0.02      # structural model error added to the published stds
+    missing_force_kphi_floor_rel: 0.04   # ... per force channel not measured
+    no_sinkage_kphi_floor_rel: 0.25      # ... when sinkage is not measured
+    grouser_missing_force_kphi_floor_rel: 0.2   # ... grousers without declared k'g, a force missing
+    phi_std_floor_deg: 1.0
+    K_std_floor_rel: 0.1
+    amplitude_std_floor_rel: 0.04
+    omega_std_floor_rel: 0.003
+    undeclared_filter_amplitude_rel: 0.5   # amplitude std when no filtering is declared
+    adaptive_noise: true          # scale R by the running NIS when it exceeds 1
+    nis_time_constant_s: 2.0
+    max_noise_inflation: 30.0
+  robustness:
+    nis_gate: 30.0                # NIS above this down-weights the update
+    reset_jump_s: 1.0             # a backwards stamp jump beyond this resets
+    slip_change_threshold: 0.03   # re-open omega/A when slip moves this much
+    reopen_nis: 4.0               # running NIS/channel above this widens the soil
+    soil_change_nis: 8.0          # running NIS/channel above this: the soil changed
+    soil_change_hold_s: 3.0       # offsets get no process noise this long after a change
+  health:
+    held_fraction: 0.5            # posterior/prior std above this: "held near prior"
+    silence_s: 2.0                # no samples for this long -> WARN "no data"
+    rejected_warn_window_s: 5.0   # WARN for this much data after a rejection
+    nis_warn: 25.0                # running NIS per channel above this -> WARN
+    noise_inflation_warn: 10.0    # adaptive R scale above this -> WARN
+    mismatch_sigma: 3.5           # a state this many prior stds away -> WARN

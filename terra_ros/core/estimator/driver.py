@@ -163,7 +163,10 @@ class OnlineEstimator:
         self.sinkage_measured = "sinkage_m" in m
         self._flags = (self.sinkage_measured, "drawbar_pull_N" in m, "torque_Nm" in m)
         p = self.params
-        self.layout = StateLayout(offsets=p.bias_rel > 0, eta=p.estimate_eta,
+        # eta is observable from sinkage against forces; without sinkage it is carried at
+        # its prior (the k'phi std then has the no-sinkage floor)
+        self.layout = StateLayout(offsets=p.bias_rel > 0,
+                                  eta=p.estimate_eta and self.sinkage_measured,
                                   sinkage=not self.sinkage_measured)
         self.dim_x = self.layout.dim
 
@@ -785,7 +788,15 @@ class OnlineEstimator:
         obs: dict[str, float] = {}
         p = self.params
         kphi = math.exp(x[I_KPHI]); K = math.exp(x[I_K])
-        vals["kphi_prime"] = (kphi, kphi * math.hypot(sd[I_KPHI], p.kphi_std_floor_rel))
+        n_missing = sum(ch not in self.measured for ch in ("drawbar_pull_N", "torque_Nm"))
+        # structural allowances: what the missing channels leave to the unmodelled parts
+        # (the grousers' passive-stress term when its k'g is not declared, Eqs. 5.3-5.8)
+        grouser_undeclared = self.grouser and self._cfg.dynamic.kg_prime == 0.0
+        floor_k = math.hypot(p.kphi_std_floor_rel, n_missing * p.missing_force_kphi_floor_rel,
+                             0.0 if self.sinkage_measured else p.no_sinkage_kphi_floor_rel,
+                             p.grouser_missing_force_kphi_floor_rel
+                             if (grouser_undeclared and n_missing) else 0.0)
+        vals["kphi_prime"] = (kphi, kphi * math.hypot(sd[I_KPHI], floor_k))
         vals["phi_deg"] = (float(x[I_PHI]), float(math.hypot(sd[I_PHI], p.phi_std_floor_deg)))
         vals["K_m"] = (K, K * math.hypot(sd[I_K], p.K_std_floor_rel))
         for name, i in (("kphi_prime", I_KPHI), ("phi_deg", I_PHI), ("K_m", I_K)):
@@ -825,7 +836,7 @@ class OnlineEstimator:
             vals["eta"] = (self._current_eta(), float(sd[lay.i_eta]))
             obs["eta"] = float(sd[lay.i_eta] / sd0[lay.i_eta])
         else:
-            vals["eta"] = (self._cfg.contact.eta, 0.0)
+            vals["eta"] = (self._cfg.contact.eta, p.eta_prior_std)     # carried, not estimated
             obs["eta"] = 1.0
         if lay.i_z is not None:
             zz = math.exp(x[lay.i_z])

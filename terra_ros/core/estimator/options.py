@@ -25,6 +25,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
               "drawbar_pull_floor_N", "normal_force_floor_N", "torque_floor_Nm", "model_error_rel",
               "kphi_std_floor_rel", "phi_std_floor_deg", "K_std_floor_rel",
               "amplitude_std_floor_rel", "omega_std_floor_rel", "undeclared_filter_amplitude_rel",
+              "missing_force_kphi_floor_rel", "no_sinkage_kphi_floor_rel",
+              "grouser_missing_force_kphi_floor_rel",
               "adaptive_noise", "nis_time_constant_s", "max_noise_inflation"),
     "robustness": ("nis_gate", "reset_jump_s", "slip_change_threshold", "reopen_nis",
                    "soil_change_nis", "soil_change_hold_s"),
@@ -75,7 +77,10 @@ class EstimatorParams:
     q_bias_rel: float = 0.2
     reopen_bias_on_slip_change: bool = False  # True: offsets belong to one slip
     # structural model error, added to the published stds (relative unless named _deg)
-    kphi_std_floor_rel: float = 0.005
+    kphi_std_floor_rel: float = 0.02
+    missing_force_kphi_floor_rel: float = 0.04   # per force channel not measured
+    no_sinkage_kphi_floor_rel: float = 0.25      # sinkage not measured (z, k'phi degenerate)
+    grouser_missing_force_kphi_floor_rel: float = 0.2   # grousers, k'g undeclared, a force missing
     phi_std_floor_deg: float = 1.0
     K_std_floor_rel: float = 0.1
     amplitude_std_floor_rel: float = 0.04
@@ -166,7 +171,9 @@ class EstimatorParams:
                   "torque_noise_Nm", "beta", "model_error_rel", "bias_rel", "q_bias_rel",
                   "kphi_std_floor_rel", "phi_std_floor_deg", "K_std_floor_rel",
                   "amplitude_std_floor_rel", "omega_std_floor_rel", "q_eta", "q_sinkage_rel",
-                  "undeclared_filter_amplitude_rel", "soil_change_hold_s")
+                  "undeclared_filter_amplitude_rel", "soil_change_hold_s",
+                  "missing_force_kphi_floor_rel", "no_sinkage_kphi_floor_rel",
+                  "grouser_missing_force_kphi_floor_rel")
         for key in nonneg:
             if not getattr(self, key) >= 0:
                 raise ConfigError(f"estimator.{key} must be >= 0 (got {getattr(self, key)!r})")
