@@ -70,6 +70,14 @@ def run_case(base, soil, prior, slip, duration, seed, axle_split=0.0, soil_chang
             _, dp_sim, _ = sim.steady_wheel(0.3, float(true_load[k]))
             errs.append(abs(dp_est - dp_sim) / abs(dp_sim))
         res["dp03_err"] = max(errs)
+        # traction margin: the simulator's largest quasi-static DP at the wheel's load (same
+        # slips as the estimator's) minus the mean DP the wheel delivered
+        true_dp = block.drawbar_pull_N[tail].mean(axis=0)
+        marg = []
+        for k, w in enumerate(last.wheels):
+            best = max(sim.steady_wheel(float(s), float(true_load[k]))[1] for s in est.opt.margin_slips)
+            marg.append(abs(w.traction_margin_N - (best - true_dp[k])) / w.traction_margin_sigma_N)
+        res["margin_z"] = max(marg)
         res["comb"] = last.combination
         res["sink_sigma"] = np.mean([w.sinkage_sigma_m for w in last.wheels])
         res["margin_sigma"] = np.mean([w.traction_margin_sigma_N for w in last.wheels])
@@ -85,13 +93,15 @@ def summarize(rows, mode):
     slip = max(r[mode]["slip_err"] for r in rows)
     dp = sum(r[mode]["dp03_err"] <= 0.15 for r in rows)
     rel = np.median([r[mode]["kphi_prime"][1] / r[mode]["kphi_prime"][0] for r in rows])
+    mcov = sum(r[mode]["margin_z"] <= 2 for r in rows)
     obs = np.median([r[mode]["kphi_prime"][2] for r in rows])
     print(f"{mode:16s} k'phi within 15 %: {k15}/{n}   inside +-2 sigma: k'phi {cov['kphi_prime']}/{n}, "
           f"phi {cov['phi_deg']}/{n}, K {cov['K_m']}/{n}   max slip error {slip:.4f}   "
           f"DP(0.3) within 15 %: {dp}/{n}   median sigma(k'phi) {100 * rel:.1f} % "
           f"(posterior/prior {obs:.2f})   median sinkage sigma "
           f"{1000 * np.median([r[mode]['sink_sigma'] for r in rows]):.2f} mm, margin sigma "
-          f"{np.median([r[mode]['margin_sigma'] for r in rows]):.3f} N")
+          f"{np.median([r[mode]['margin_sigma'] for r in rows]):.3f} N, all four margins inside +-2 sigma "
+          f"{mcov}/{n}")
     return k15, cov
 
 
@@ -126,7 +136,7 @@ def main(argv=None):
                 print(f"draw {d:2d} slip {slip:.2f} {mode:16s} " + "  ".join(
                     f"{n} {r[n][0]:.4g}+-{r[n][1]:.2g} (truth {r[n][3]:.4g}, obs {r[n][2]:.2f})"
                     for n in ("kphi_prime", "phi_deg", "K_m")) + f"  slip err {r['slip_err']:.4f} "
-                    f"DP(0.3) err {100 * r['dp03_err']:.1f} %  comb {_fmt_comb(r['comb'])}", flush=True)
+                    f"DP(0.3) err {100 * r['dp03_err']:.1f} %  margin |z| {r['margin_z']:.2f}  comb {_fmt_comb(r['comb'])}", flush=True)
     print(f"{a.draws} draws x {a.duration:g} s, axle split {a.axle_split:g}, "
           f"{time.perf_counter() - t0:.0f} s wall, load {os.getloadavg()[0]:.1f}")
     for mode in ("with sinkage", "without sinkage"):

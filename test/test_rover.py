@@ -120,3 +120,44 @@ def test_bad_wheel_is_diagnosed_and_the_others_go_on(climb):
     assert math.isfinite(rl.slip) and rl.level == "OK"
     assert math.isfinite(last.soil["kphi_prime"][0])
     assert last.updates > 10
+
+
+def test_soil_change_is_tracked_within_5_s(base):
+    """k'phi 80 -> 50 under all wheels at 8 s (sinkage topic present): the change is
+    diagnosed and k'phi is within 15 % of the new soil, and stays, within 5 s."""
+    from terra_ros.core.rover_config import SoilChangeParams
+    soil = replace(base.soil, kphi_prime=80.0)
+    cfg = replace(base.with_soil(soil), drive=replace(base.drive, initial_slip=0.3))
+    cfg = replace(cfg, drive=replace(cfg.drive, grade_deg=grade_for_slip(cfg, 0.3, ForceTable(cfg, soil))))
+    V = 0.7 * cfg.drive.wheel_speed_rad_s * cfg.wheel.radius_m
+    cfg = replace(cfg, soil_change=SoilChangeParams(enabled=True, at_distance_m=8.0 * V,
+                                                    soil=replace(soil, kphi_prime=50.0)))
+    sim = RoverSim(cfg, seed=2)
+    block = sim.run(14.0)
+    t_change = float(block.t_s[np.argmax(block.soil_index > 0)])
+    assert 7.5 < t_change < 8.5
+    est = RoverEstimator(cfg, replace(soil, kphi_prime=56.0, phi_deg=32.0, K_m=0.022))
+    out = feed_streams(est, sensor_streams(cfg, block, np.random.default_rng(3)))
+    before = [e for e in out if e.t_s < t_change][-1].soil["kphi_prime"][0]
+    assert abs(before / 80.0 - 1) < 0.15
+    after = [e for e in out if e.t_s >= t_change + 5.0]
+    assert after and all(abs(e.soil["kphi_prime"][0] / 50.0 - 1) < 0.15 for e in after)
+    assert any("soil changed" in e.message for e in out if e.t_s > t_change)
+    assert not any("soil changed" in e.message for e in out if e.t_s < t_change)
+
+
+def test_random_draws_as_in_the_benchmark(base, repo_root):
+    """Three draws of benchmarks/bench_rover_estimator.py (random soil, slip 0.1-0.6, prior off
+    the truth), 10 s each, with and without sinkage."""
+    import sys
+    sys.path.insert(0, str(repo_root / "benchmarks"))
+    from bench_rover_estimator import draw_case, run_case
+    rng = np.random.default_rng(11)
+    for d in range(3):
+        soil, prior, slip = draw_case(rng, base)
+        res, _, _ = run_case(base, soil, prior, slip, 10.0, seed=100 + d)
+        for mode, r in res.items():
+            v, sd, _, truth = r["kphi_prime"]
+            assert abs(v / truth - 1) < 0.15 and abs(v - truth) < 2 * sd, (d, mode, v, sd, truth)
+            assert r["slip_err"] < 0.02 and r["dp03_err"] < 0.15, (d, mode, r["slip_err"], r["dp03_err"])
+        assert res["with sinkage"]["kphi_prime"][1] < res["without sinkage"]["kphi_prime"][1]
