@@ -34,6 +34,17 @@ def check_output_file(path, option: str, force: bool = False) -> None:
         raise CommandError(f"{option} {path}: directory {parent} {why}")
 
 
+def one_line_errors(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    """Make ``parser`` report argument errors as one line ``terra-ros NAME: error: ...``,
+    exit code 2 (the CLI's convention), instead of argparse's usage block."""
+    def error(message: str):
+        print(f"terra-ros {name}: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+    parser.error = error
+    return parser
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` naming a sub-command only that module is imported (fast start)."""
     parser = argparse.ArgumentParser(prog="terra-ros", description=__doc__.splitlines()[0])

@@ -207,3 +207,14 @@ def test_command_runs_unchanged_on_a_second_generated_wheel(tmp_path, capsys):
     assert js["heldout_rms"]["before"]["sinkage_m"] < 2e-4
     assert "pressing" not in js and (out / "report.md").is_file()
     assert (out / "before_after.png").stat().st_size < 200_000
+
+
+def test_argument_errors_are_one_line(capsys):
+    from terra_ros.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["steady", str(TRIALS)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["terra-ros steady: error: the following arguments are required: --config"]
+    rc, _, err = _main(capsys, TRIALS, "--config", PRESET, "--doc", "x.md")
+    assert rc == 2 and err.strip() == "terra-ros: error: --doc needs --report DIR (where its figures go)"

@@ -31,13 +31,8 @@ def add_parser(sub):
     p.add_argument("--no-other-geometry", action="store_true",
                    help="skip the preset's other geometry (steady.alt_radius_m/alt_width_m)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.error = _one_line_error
-    return p
-
-
-def _one_line_error(message: str):
-    print(f"terra-ros steady: error: {message}", file=sys.stderr)
-    sys.exit(2)
+    from ..cli import one_line_errors
+    return one_line_errors(p, "steady")
 
 
 def run(args) -> int:
