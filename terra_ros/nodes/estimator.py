@@ -93,6 +93,7 @@ class EstimatorNode(Node):
         self.diag_name = str(p["diagnostics_name"]) or "terra_ros" + self.get_fully_qualified_name()
         self.config_topic = msgs.resolve(msgs.CONFIG_TOPIC, self.get_namespace())
         rate = float(p["publish_rate_Hz"])
+        self.publish_period_data = 1.0 / rate if rate > 0 else math.inf
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"publish_rate_Hz must be > 0 (got {rate!r})")
         for key in ("diagnostics_period_s", "topic_timeout_s", "event_hold_s", "pair_window_s"):
@@ -130,6 +131,7 @@ class EstimatorNode(Node):
         self.own_stamps_after = int(p["own_stamps_after"])
         self._first_wrench_wall: float | None = None
         self._latest: list = [None, None, None, None]
+        self._wrench_at_mode = 0
 
         depth = int(p["qos_depth"])
         self.drain_budget = int(p["drain_budget"])
@@ -217,7 +219,7 @@ class EstimatorNode(Node):
                 and now - self._first_wrench_wall > self.sinkage_absent_s:
             self._set_sinkage_absent()
         if slot == 0 and self.pairer.first_complete_ns is None \
-                and self.n_received[0] > self.own_stamps_after \
+                and self.n_received[0] - self._wrench_at_mode > self.own_stamps_after \
                 and all(self.n_received[k] for k in range(4) if not (k == 1 and self.sinkage_absent)):
             self.own_stamps = True
             self.get_logger().warning("no exact stamp match across the measurement topics: "
@@ -242,6 +244,11 @@ class EstimatorNode(Node):
         for stamp in done:
             parts = self.pairer.pending.pop(stamp)
             self._on_sample(stamp, tuple(parts))
+        if done:
+            if self.pairer.first_complete_ns is None:
+                self.pairer.first_complete_ns = done[0]
+            self.pairer.last_complete_ns = done[-1]
+        self._wrench_at_mode = self.n_received[0]      # own-stamp detection starts again
         self.get_logger().info("no sinkage topic: sinkage is not measured, estimated as a state")
 
     def _drain(self) -> None:
@@ -304,6 +311,11 @@ class EstimatorNode(Node):
             self.n_accepted += 1
             if self.phase_origin_ns is None:
                 self.phase_origin_ns = stamp_ns
+            if r.new_estimate and self.last_pub_t is not None \
+                    and est._last_block["t"] - self.last_pub_t >= self.publish_period_data:
+                # the timer may be starved while a backlog is taken: publish on data time
+                # too, so the estimate history stays at publish_rate_Hz of data
+                self._publish_estimate()
         else:
             self._rejected(r.reason or "rejected", r.reason or "rejected")
 
