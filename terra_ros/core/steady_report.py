@@ -311,11 +311,7 @@ def write_report(res: LoopResult, out_dir: Path, command: str, doc: Path | None 
         from . import provenance
 
         rel = os.path.relpath(out_dir.resolve(), doc.resolve().parent)
-        text = markdown(res, rel, command)
-        try:                     # a registered generated doc carries its provenance stamp
-            provenance.producer(doc.resolve())
-            provenance.write_stamped(doc.resolve(), text)
-        except provenance.ProvenanceError:
-            doc.write_text(text)
+        # a registered generated doc (docs/cmu_loop.md) carries its provenance stamp
+        provenance.write_doc(doc.resolve(), markdown(res, rel, command))
         written.append(doc)
     return written
