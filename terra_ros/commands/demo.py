@@ -209,11 +209,14 @@ def run(args) -> int:
             lease.release()
 
 
+STARTUP_S = 120.0       # how long the nodes may take to come up
+
+
 def _live(args, m, procs, truth_values) -> int:
     widths = [17, 16, 17, 15, 18]
     t_first = None
     last_print, last_t = 0.0, None
-    started = time.monotonic()
+    started = data_since = time.monotonic()
     printed_header = False
     truth: dict = {}
     end_reason = "duration reached"
@@ -227,8 +230,14 @@ def _live(args, m, procs, truth_values) -> int:
         if m.truth:
             truth = truth_values(m.truth)
         if est is None:
-            if time.monotonic() - started > 30:
-                end_reason = "no estimate within 30 s"
+            # 30 s from the first data; a cold first start (no .pyc yet, scipy imports on a
+            # loaded machine) may take longer than that before the nodes are up
+            if m.config is None and time.monotonic() - started < STARTUP_S:
+                data_since = time.monotonic()
+                continue
+            if time.monotonic() - max(started, data_since) > 30:
+                end_reason = ("no estimate within 30 s" if m.config is not None else
+                              f"the simulator did not come up within {STARTUP_S:g} s")
                 break
             continue
         if t_first is None:
