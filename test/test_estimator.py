@@ -30,8 +30,11 @@ def sim_cfg(preset, load=None, slip=None, eta=None, soil=None, sensor=True):
 
 
 def declared(cfg, **doc_overrides):
-    """What the estimator gets: the /testbed/config document round-tripped through YAML."""
+    """What the estimator gets: the /testbed/config document round-tripped through YAML,
+    its soil_prior off the truth (k'phi -30 %, phi +4 deg, K +40 %) unless overridden."""
     doc = contract_config_dict(cfg)
+    doc["soil_prior"].update(kphi_prime=0.7 * cfg.soil.kphi_prime, phi_deg=cfg.soil.phi_deg + 4.0,
+                             K_m=1.4 * cfg.soil.K_m)
     for section, values in doc_overrides.items():
         doc[section].update(values)
     return config_from_contract_yaml(yaml.safe_dump(doc))
@@ -75,7 +78,11 @@ def check_accuracy(e, tr, omega_tol, a_tol=0.20, soil=True):
     v = {k: e.values[k][0] for k in e.values}
     if soil:
         assert abs(v["kphi_prime"] / tr["kphi_prime"] - 1) < 0.10, (v["kphi_prime"], tr)
-        assert abs(v["phi_deg"] - tr["phi_deg"]) < 2.0, (v["phi_deg"], tr)
+        if "phi_deg" in e.held:
+            # at one slip phi is not claimed (issue 15): held near its prior, honest std
+            assert e.values["phi_deg"][1] > 0.5 * EstimatorParams().phi_prior_std_deg, e.values
+        else:
+            assert abs(v["phi_deg"] - tr["phi_deg"]) < 2.0, (v["phi_deg"], tr)
     assert abs(v["omega_rad_s"] / tr["omega_rad_s"] - 1) < omega_tol, (v["omega_rad_s"], tr)
     assert abs(v["amplitude_Pa"] / tr["amplitude_Pa"] - 1) < a_tol, (v["amplitude_Pa"], tr)
 
@@ -184,8 +191,8 @@ def test_random_soils_recovered_with_a_slip_sweep(preset, load, eta):
                 "phi_deg": float(rng.uniform(24.0, 34.0)),
                 "K_m": float(np.exp(rng.uniform(np.log(0.015), np.log(0.045))))}
         base = sim_cfg(preset, load=load, slip=SWEEP[0], eta=eta)
-        decl = declared(base)                       # soil_prior = preset values
         cfg = replace(base, soil=replace(base.soil, **soil))
+        decl = declared(cfg)                        # soil_prior off the truth
         blk = simulate_slip_sweep(cfg, SWEEP, 5.0, seed=7)
         final, hist = estimate_arrays(decl, blk)
         tr = truth_at(cfg, blk, final.t_s, phase=False)
@@ -203,7 +210,7 @@ def test_random_soil_at_fixed_slip_kphi_omega_amplitude():
     base = sim_cfg("config/smooth_wheel.yaml", slip=0.5)
     cfg = replace(base, soil=replace(base.soil, **soil))
     blk = simulate(cfg, duration_s=12, seed=8)
-    _, hist = estimate_arrays(declared(base), blk)
+    _, hist = estimate_arrays(declared(cfg), blk)
     e = at_time(hist, 10.0)
     tr = truth_at(cfg, blk, 10.0)
     assert abs(e.values["kphi_prime"][0] / tr["kphi_prime"] - 1) < 0.10
