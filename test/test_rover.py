@@ -161,3 +161,17 @@ def test_random_draws_as_in_the_benchmark(base, repo_root):
             assert abs(v / truth - 1) < 0.15 and abs(v - truth) < 2 * sd, (d, mode, v, sd, truth)
             assert r["slip_err"] < 0.02 and r["dp03_err"] < 0.15, (d, mode, r["slip_err"], r["dp03_err"])
         assert res["with sinkage"]["kphi_prime"][1] < res["without sinkage"]["kphi_prime"][1]
+
+
+def test_a_lasting_odometry_step_is_followed_not_rejected(climb):
+    """One odometry sample far off is a jump (rejected); a speed that stays there is real."""
+    cfg, _, block, streams = climb
+    odom = streams.odom_speed_m_s.copy()
+    late = streams.odom_t_s > 6.0
+    odom[late] -= 0.055                                   # the body nearly stops: slip ~0.95
+    est = RoverEstimator(cfg, replace(cfg.soil, kphi_prime=70.0))
+    out = feed_streams(est, replace(streams, odom_speed_m_s=odom), with_sinkage=False)
+    v_late = odom[late].mean()
+    expect = 1.0 - v_late / (cfg.drive.wheel_speed_rad_s * cfg.wheel.radius_m)
+    assert abs(out[-1].wheels[0].slip - expect) < 0.02, (out[-1].wheels[0].slip, expect)
+    assert math.isfinite(out[-1].soil["kphi_prime"][0])

@@ -64,6 +64,7 @@ class RoverEstimatorOptions:
     odom_timeout_s: float = 0.5
     imu_timeout_s: float = 0.5
     odom_jump_m_s: float = 0.05
+    odom_jump_samples: int = 5               # more in a row than this: a real speed change
     change_nis: float = 4.0                  # mean NIS per channel of two updates in a row
     change_inflation: float = 0.5            # P += this x prior covariance on a soil change
     margin_slips: tuple = (0.5, 0.7, 0.9)
@@ -204,6 +205,7 @@ class RoverEstimator:
         self.odom_last = math.nan
         self._held_odom = self._held_imu = None
         self.odom_jumps = 0
+        self._odom_rejected_run = 0
         self.odom_nan = 0
         self.imu_nan = 0
         self.t_next: float | None = None
@@ -238,9 +240,12 @@ class RoverEstimator:
             return
         ref = self.odom.mean() if self.odom.n else self.odom_last
         if math.isfinite(ref) and abs(speed - ref) > self.opt.odom_jump_m_s:
-            self.odom_jumps += 1
-            self.odom_jump_t = t
-            return
+            self._odom_rejected_run += 1
+            if self._odom_rejected_run <= self.opt.odom_jump_samples:
+                self.odom_jumps += 1          # a jump: rejected (and reported)
+                return
+            self.odom.clear()                 # the speed really changed: follow it
+        self._odom_rejected_run = 0
         self.odom_t = t
         self.odom_last = speed
         self.odom.add(t, speed)
@@ -343,8 +348,8 @@ class RoverEstimator:
                 msgs_.append(f"{w.out_of_order} out-of-order joint sample(s) dropped")
                 w.out_of_order = 0
             we.message = "; ".join(msgs_) if msgs_ else "ok"
-        # smoothed slip for the outputs (a first-order filter of ~2 s)
-        a = min(1.0, o.update_period_s / 2.0)
+        # smoothed slip for the outputs (a first-order filter of ~1 s)
+        a = min(1.0, o.update_period_s / 1.0)
         for k in range(n):
             if math.isfinite(slips[k]):
                 prev = self.slip_smooth[k]
@@ -440,7 +445,7 @@ class RoverEstimator:
             message = (message if message != "ok" else "") + ("; " if message != "ok" else "") + \
                 " and ".join(missing) + " missing: " + ("no slip, " if not odom_ok else "") + \
                 ("sum DP and loads not measured" if not imu_ok else "")
-        if getattr(self, "odom_jumps", 0):
+        if self.odom_jumps:
             level = "WARN" if level == "OK" else level
             message = (message + "; " if message != "ok" else "") + \
                 f"{self.odom_jumps} odometry jump(s) rejected"
