@@ -94,6 +94,7 @@ class EstimatorNode(Node):
         self.config_topic = msgs.resolve(msgs.CONFIG_TOPIC, self.get_namespace())
         rate = float(p["publish_rate_Hz"])
         self.publish_period_data = 1.0 / rate if rate > 0 else math.inf
+        self._last_pub_wall = -math.inf
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"publish_rate_Hz must be > 0 (got {rate!r})")
         for key in ("diagnostics_period_s", "topic_timeout_s", "event_hold_s", "pair_window_s"):
@@ -312,9 +313,10 @@ class EstimatorNode(Node):
             if self.phase_origin_ns is None:
                 self.phase_origin_ns = stamp_ns
             if r.new_estimate and self.last_pub_t is not None \
-                    and est._last_block["t"] - self.last_pub_t >= self.publish_period_data:
-                # the timer may be starved while a backlog is taken: publish on data time
-                # too, so the estimate history stays at publish_rate_Hz of data
+                    and est._last_block["t"] - self.last_pub_t >= self.publish_period_data \
+                    and time.monotonic() - self._last_pub_wall >= self.publish_period_data:
+                # the timer is starved while a backlog is taken: publish from here (at most
+                # publish_rate_Hz of wall time), so the estimate history does not thin out
                 self._publish_estimate()
         else:
             self._rejected(r.reason or "rejected", r.reason or "rejected")
@@ -360,6 +362,7 @@ class EstimatorNode(Node):
         if e is None or e.t_s == self.last_pub_t:
             return
         self.last_pub_t = e.t_s
+        self._last_pub_wall = time.monotonic()
         stamp = self.stamp_of(e.t_s)
         for name, (value, std) in e.values.items():
             pub = self.pub_est.get(name)
