@@ -114,9 +114,16 @@ def main(argv=None):
                     help="rear wheels commanded this much faster (two slips at once)")
     ap.add_argument("--soil-change", action="store_true",
                     help="one run: k'phi 80 -> 50 at 10 s; time until the estimate is within 15 %%")
+    ap.add_argument("--grouser", action="store_true",
+                    help="the thesis' 16 x 10 mm grouser wheel (eta 1.15, k'a 0.03, k'g 0.06; slow)")
     ap.add_argument("--verbose", action="store_true")
     a = ap.parse_args(argv)
     base = load_rover_config(CONFIG)
+    if a.grouser:
+        from terra_ros.core.config import WheelParams
+        base = replace(base, wheel=WheelParams(base.wheel.radius_m, base.wheel.width_m, 16, 0.010),
+                       contact=replace(base.contact, eta=1.15),
+                       dynamic=replace(base.dynamic, ka_prime=0.03, kg_prime=0.06))
     t0 = time.perf_counter()
     if a.soil_change:
         return soil_change_run(base, a)
@@ -137,7 +144,7 @@ def main(argv=None):
                     f"{n} {r[n][0]:.4g}+-{r[n][1]:.2g} (truth {r[n][3]:.4g}, obs {r[n][2]:.2f})"
                     for n in ("kphi_prime", "phi_deg", "K_m")) + f"  slip err {r['slip_err']:.4f} "
                     f"DP(0.3) err {100 * r['dp03_err']:.1f} %  margin |z| {r['margin_z']:.2f}  comb {_fmt_comb(r['comb'])}", flush=True)
-    print(f"{a.draws} draws x {a.duration:g} s, axle split {a.axle_split:g}, "
+    print(f"{a.draws} draws x {a.duration:g} s, axle split {a.axle_split:g}, {'grouser' if a.grouser else 'smooth'}, "
           f"{time.perf_counter() - t0:.0f} s wall, load {os.getloadavg()[0]:.1f}")
     for mode in ("with sinkage", "without sinkage"):
         summarize(rows, mode)
