@@ -28,8 +28,7 @@ from scipy import optimize
 
 from . import model, testbed_kernel
 from .config import TestbedConfig, validate
-
-CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm")
+from .samples import CHANNELS  # the sample contract's channel names (core/samples.py)
 
 #: force tables reach Z_BAND times the static (or present) sinkage, see _build_tables
 Z_BAND = 1.5

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .. import effects as fx
-from ..testbed import CHANNELS
+from ..samples import CHANNELS
 from .diagnose import T_SIGNIFICANT, Diagnosis
 from .fitting import Family
 

@@ -11,7 +11,7 @@ import yaml
 from scipy import signal
 
 from ..config import TestbedConfig, config_from_contract_yaml
-from ..testbed import CHANNELS
+from ..samples import CHANNELS
 
 
 class AnalysisError(ValueError):

@@ -15,7 +15,7 @@ import numpy as np
 from scipy import ndimage
 
 from .. import model as tm
-from ..testbed import CHANNELS
+from ..samples import CHANNELS
 from .data import RunData
 
 #: a periodogram ordinate of filtered noise is floor * Exp(1): P(ratio > x) = e^-x

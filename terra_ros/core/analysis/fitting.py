@@ -23,7 +23,8 @@ from dataclasses import replace
 import numpy as np
 
 from .. import model as tm
-from ..testbed import CHANNELS, SimulationError, VirtualTestbed, static_sinkage
+from ..samples import CHANNELS
+from ..testbed import SimulationError, VirtualTestbed, static_sinkage
 from .data import RunData, apply_filter
 
 

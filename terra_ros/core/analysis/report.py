@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..testbed import CHANNELS
+from ..samples import CHANNELS
 
 UNITS = {"sinkage_m": (1e3, "mm"), "drawbar_pull_N": (1.0, "N"),
          "normal_force_N": (1.0, "N"), "torque_Nm": (1.0, "N m")}

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ..testbed import CHANNELS
+from ..samples import CHANNELS
 from .catalogue import build_candidates
 from .data import RunData
 from .diagnose import diagnose
