@@ -209,7 +209,7 @@ def run(args) -> int:
             lease.release()
 
 
-STARTUP_S = 120.0       # how long the nodes may take to come up
+STARTUP_S = 180.0       # how long the nodes may take before data flows
 
 
 def _live(args, m, procs, truth_values) -> int:
@@ -230,14 +230,17 @@ def _live(args, m, procs, truth_values) -> int:
         if m.truth:
             truth = truth_values(m.truth)
         if est is None:
-            # 30 s from the first data; a cold first start (no .pyc yet, scipy imports on a
-            # loaded machine) may take longer than that before the nodes are up
-            if m.config is None and time.monotonic() - started < STARTUP_S:
+            # 30 s from the first data.  A cold first start may take longer than that before
+            # samples flow (no .pyc yet, the compiled testbed kernel built on first use, on a
+            # loaded machine): the simulator's first sim/truth comes with its first block
+            flowing = m.config is not None if args.bag else m.truth is not None
+            if not flowing and time.monotonic() - started < STARTUP_S:
                 data_since = time.monotonic()
                 continue
             if time.monotonic() - max(started, data_since) > 30:
-                end_reason = ("no estimate within 30 s" if m.config is not None else
-                              f"the simulator did not come up within {STARTUP_S:g} s")
+                end_reason = ("no estimate within 30 s" if flowing else
+                              f"no data from the {'replay' if args.bag else 'simulator'} "
+                              f"within {STARTUP_S:g} s")
                 break
             continue
         if t_first is None:
