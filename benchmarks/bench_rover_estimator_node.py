@@ -7,6 +7,7 @@ Prints each node's share of one core per window: median (min-max), and the load 
 
     .venv/bin/python benchmarks/bench_rover_estimator_node.py --seconds 10 --repeat 3
     .venv/bin/python benchmarks/bench_rover_estimator_node.py --no-sinkage
+    .venv/bin/python benchmarks/bench_rover_estimator_node.py --accuracy --no-sinkage   # + k'phi, slips
 """
 from __future__ import annotations
 
@@ -34,36 +35,47 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--no-sinkage", action="store_true")
+    ap.add_argument("--accuracy", action="store_true",
+                    help="also listen: k'phi and the slips at the end against /sim/truth (soil k'phi "
+                         "from --kphi-prime, the estimator's prior 30 %% below it, phi +4 deg, K +40 %%)")
+    ap.add_argument("--kphi-prime", type=float, default=97.0)
     a = ap.parse_args(argv)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=str(random.randint(150, 232)), PYTHONUNBUFFERED="1",
                PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
     py = sys.executable
     sink = "false" if a.no_sinkage else "true"
+    soil = ["-p", f"kphi_prime:={a.kphi_prime}", "-p", "phi_deg:=31.0", "-p", "K_m:=0.021"] if a.accuracy else []
+    prior = (["-p", f"prior_kphi_prime:={0.7 * a.kphi_prime}", "-p", "prior_phi_deg:=35.0",
+              "-p", "prior_K_m:=0.0294"] if a.accuracy else [])
     procs = {
         "rover_sim": subprocess.Popen([py, "-m", "terra_ros.nodes.rover_sim", "--ros-args", "--params-file",
                                        os.path.join(REPO, "config", "rover_sim.yaml"),
-                                       "-p", f"publish_sinkage:={sink}"], env=env,
+                                       "-p", f"publish_sinkage:={sink}", *soil], env=env,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                       start_new_session=True),
         "rover_estimator": subprocess.Popen([py, "-m", "terra_ros.nodes.rover_estimator", "--ros-args",
-                                             "--params-file", os.path.join(REPO, "config", "rover_estimator.yaml")],
+                                             "--params-file", os.path.join(REPO, "config", "rover_estimator.yaml"),
+                                             *prior],
                                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                             start_new_session=True),
     }
     shares = {k: [] for k in procs}
+    listener = Listener(env["ROS_DOMAIN_ID"]) if a.accuracy else None
     try:
-        time.sleep(a.warmup)
+        _wait(a.warmup, listener)
         for _ in range(a.repeat):
             c0 = {k: cpu_s(p.pid) for k, p in procs.items()}
             t0 = time.monotonic()
-            time.sleep(a.seconds)
+            _wait(a.seconds, listener)
             dt = time.monotonic() - t0
             for k, p in procs.items():
                 if p.poll() is not None:
                     raise SystemExit(f"{k} exited with {p.returncode}")
                 shares[k].append(100.0 * (cpu_s(p.pid) - c0[k]) / dt)
     finally:
+        if listener is not None:
+            listener.close()
         for p in procs.values():
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGINT)
@@ -76,7 +88,61 @@ def main(argv=None) -> int:
           f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs")
     for k, v in shares.items():
         print(f"  {k:16s} {statistics.median(v):5.1f} % of one core (min {min(v):.1f}, max {max(v):.1f})")
+    if listener is not None:
+        listener.report(a.kphi_prime)
     return 0
+
+
+def _wait(seconds: float, listener) -> None:
+    if listener is None:
+        time.sleep(seconds)
+        return
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        listener.spin(min(0.1, end - time.monotonic()))
+
+
+class Listener:
+    """The estimator's outputs and /sim/truth, for --accuracy (in this process, over DDS)."""
+
+    def __init__(self, domain: str):
+        os.environ["ROS_DOMAIN_ID"] = domain
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        import rclpy
+        import yaml
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node("bench_rover_listener")
+        self.soil, self.slip, self.truth = None, {}, None
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(String, "/sim/truth",
+                                      lambda m: setattr(self, "truth", yaml.safe_load(m.data)), latched)
+        self.node.create_subscription(Vector3Stamped, "/terra/estimate/kphi_prime",
+                                      lambda m: setattr(self, "soil", (m.vector.x, m.vector.y, m.vector.z)), 10)
+        for w in ("fl", "fr", "rl", "rr"):
+            self.node.create_subscription(Vector3Stamped, f"/{w}/terra/estimate/slip",
+                                          lambda m, w=w: self.slip.__setitem__(w, m.vector.x), 10)
+
+    def spin(self, timeout: float) -> None:
+        self.rclpy.spin_once(self.node, timeout_sec=max(timeout, 0.0))
+
+    def report(self, kphi_true: float) -> None:
+        if self.soil is None or self.truth is None:
+            print("  accuracy: no estimate or no /sim/truth received")
+            return
+        v, sd, obs = self.soil
+        err = max(abs(self.slip.get(w, float("nan")) - self.truth["slip"][w]) for w in self.truth["slip"])
+        print(f"  accuracy at t = {self.truth['t_s']:.1f} s: k'phi {v:.1f} +- {sd:.1f} (truth {kphi_true:g}, "
+              f"{100 * (v / kphi_true - 1):+.1f} %, {abs(v - kphi_true) / sd:.2f} sigma; posterior/prior "
+              f"sigma {obs:.2f}), largest per-wheel slip error {err:.4f}")
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
