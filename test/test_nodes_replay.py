@@ -46,9 +46,10 @@ def test_replay_into_the_node_matches_terra_ros_estimate(bag, repo_root, ros_env
             _, v, s, _ = m.latest(name)
             ref = offline[name]
             # the same core fed the same samples: measured <= 3.1e-11 sigma (README: 1e-11 sigma)
-            tol = 1e-9 * min(s, ref["std"])
+            sigma = min(s, ref["std"])
+            tol = 1e-9 * sigma
             diff = abs(estimate_error(name, v, ref["value"]))
-            print(f"{bag} {name}: |DDS - offline| = {diff / tol:.2g} sigma")
+            print(f"{bag} {name}: |DDS - offline| = {diff / sigma:.2g} sigma")
             assert diff <= tol, (f"{bag}: {name} over DDS {v:.6g} +- {s:.3g}, "
                                                   f"terra-ros estimate {ref['value']:.6g} +- {ref['std']:.3g}")
     finally:

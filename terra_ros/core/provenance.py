@@ -58,6 +58,8 @@ REGISTRY: dict[str, Producer] = {p.doc: p for p in (
              ANALYSIS + ("scripts/make_analysis_examples.py",
                          "bags/smooth_W15_i025/*", "bags/g16x10_W15_i025/*"),
              3.0, ("docs/analysis_examples/*/*",)),
+    Producer("docs/analysis_bundled.md", ".venv/bin/python scripts/analysis_bundled_table.py",
+             ANALYSIS + ("scripts/analysis_bundled_table.py", "bags/*/*"), 5.0),
     Producer("docs/cmu_loop.md",
              ".venv/bin/python -m terra_ros.cli steady "
              "terra_ros/data/cmu_single_wheel/smooth_wheel_trials.csv --config "
