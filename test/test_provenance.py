@@ -62,7 +62,7 @@ def test_any_edit_to_an_input_makes_the_stamp_stale(tmp_path):
     assert pv.fingerprint(inputs, tmp_path) != fp0
     model.write_text(text)
     assert pv.fingerprint(inputs, tmp_path) == fp0
-    (tmp_path / "config" / "new_preset.yaml").write_text("wheel: {}\n")  # a new preset counts
+    (tmp_path / "config" / "table61_new.yaml").write_text("wheel: {}\n")  # a new preset counts
     assert pv.fingerprint(inputs, tmp_path) != fp0
 
 

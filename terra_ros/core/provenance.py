@@ -26,8 +26,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 #: inputs shared by everything the virtual testbed produces
-SIMULATION = ("terra_ros/core/model.py", "terra_ros/core/testbed.py", "terra_ros/core/config.py",
-              "terra_ros/core/effects.py", "config/*.yaml")
+#: (the testbed presets only: config/estimator.yaml and other option files are not inputs)
+SIMULATION = ("terra_ros/core/model.py", "terra_ros/core/testbed.py", "terra_ros/core/testbed_kernel.py",
+              "terra_ros/core/testbed_jit.py", "terra_ros/core/samples.py", "terra_ros/core/config.py",
+              "terra_ros/core/effects.py", "config/smooth_wheel.yaml", "config/grouser_16x10.yaml",
+              "config/table61_*.yaml")
 ANALYSIS = SIMULATION + ("terra_ros/core/analysis/*.py", "terra_ros/core/bagio.py",
                          "terra_ros/commands/analyze.py")
 
