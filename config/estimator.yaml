@@ -43,7 +43,7 @@ estimator:
     model_error_rel: 0.005        # and W x model_error_rel (torque W r x)
     kphi_std_floor_rel: 0.02      # structural model error added to the published stds
     missing_force_kphi_floor_rel: 0.04   # ... per force channel not measured
-    no_sinkage_kphi_floor_rel: 0.25      # ... when sinkage is not measured
+    no_sinkage_kphi_floor_rel: 0.35      # ... when sinkage is not measured
     grouser_missing_force_kphi_floor_rel: 0.2   # ... grousers without declared k'g, a force missing
     phi_std_floor_deg: 1.0
     K_std_floor_rel: 0.1

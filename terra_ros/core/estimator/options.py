@@ -79,7 +79,7 @@ class EstimatorParams:
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.02
     missing_force_kphi_floor_rel: float = 0.04   # per force channel not measured
-    no_sinkage_kphi_floor_rel: float = 0.25      # sinkage not measured (z, k'phi degenerate)
+    no_sinkage_kphi_floor_rel: float = 0.35      # sinkage not measured (z, k'phi degenerate)
     grouser_missing_force_kphi_floor_rel: float = 0.2   # grousers, k'g undeclared, a force missing
     phi_std_floor_deg: float = 1.0
     K_std_floor_rel: float = 0.1
