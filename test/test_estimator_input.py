@@ -26,9 +26,18 @@ def run():
     cfg = load_config("config/smooth_wheel.yaml").with_overrides(slip=0.5)
     cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True))
     blk = simulate(cfg, duration_s=10, seed=2)
-    decl = config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
+    decl = _off_truth(cfg)
     rows = [Sample(*map(float, r)) for r in zip(*(getattr(blk, f) for f in Sample._fields))]
     return cfg, decl, rows
+
+
+def _off_truth(cfg):
+    """The document with its soil_prior off the truth (k'phi -30 %, phi +4 deg, K +40 %):
+    recovery (reset, gap, numerical failure) starts away from the truth."""
+    doc = contract_config_dict(cfg)
+    doc["soil_prior"].update(kphi_prime=0.7 * cfg.soil.kphi_prime, phi_deg=cfg.soil.phi_deg + 4.0,
+                             K_m=1.4 * cfg.soil.K_m)
+    return config_from_contract_yaml(yaml.safe_dump(doc))
 
 
 def feed(est, rows):
@@ -229,7 +238,7 @@ def test_other_sample_rate():
     cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=True),
                   run=replace(cfg.run, sample_rate_Hz=500.0))
     blk = simulate(cfg, duration_s=10, seed=3)
-    decl = config_from_contract_yaml(yaml.safe_dump(contract_config_dict(cfg)))
+    decl = _off_truth(cfg)
     est = OnlineEstimator(decl)
     assert est.block_n == 20
     from terra_ros.core.estimator import estimate_arrays
