@@ -40,7 +40,7 @@ import subprocess  # noqa: E402
 
 from terra_ros.core import model, testbed_kernel  # noqa: E402
 from terra_ros.core.config import load_config  # noqa: E402
-from terra_ros.core.testbed import VirtualTestbed, static_sinkage  # noqa: E402
+from terra_ros.core.testbed import CACHE_ENV, VirtualTestbed, static_sinkage  # noqa: E402
 
 LOOPS = ("compiled", "python")
 
@@ -66,20 +66,31 @@ def bench_run(cfg, duration_s: float, repeat: int, loop: str) -> dict:
     _loop(loop)
     n = int(round(duration_s * cfg.run.sample_rate_Hz))
     VirtualTestbed(cfg, seed=0).advance(10)          # numba's code loaded before timing
-    setup, run = [], []
+    setup, run, run_cpu, setup_cpu, memo = [], [], [], [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        # the set-up as a first run at this operating point pays it: tables memo off
+        os.environ[CACHE_ENV] = "0"
+        c0, t0 = time.process_time(), time.perf_counter()
         tb = VirtualTestbed(cfg, seed=0)
-        t1 = time.perf_counter()
+        c1, t1 = time.process_time(), time.perf_counter()
+        os.environ.pop(CACHE_ENV)
         tb.advance(n)
-        t2 = time.perf_counter()
+        c2, t2 = time.process_time(), time.perf_counter()
         setup.append(t1 - t0)
+        setup_cpu.append(c1 - c0)
         run.append(t2 - t1)
+        run_cpu.append(c2 - c1)
+        t3 = time.perf_counter()
+        VirtualTestbed(cfg, seed=0)                 # again: the memo's tables
+        memo.append(time.perf_counter() - t3)
     total = [a + b for a, b in zip(setup, run)]
+    total_cpu = [a + b for a, b in zip(setup_cpu, run_cpu)]
     return {
         "preset": cfg.name, "loop": loop, "duration_s": duration_s, "samples": n,
         "rtf_excl": [duration_s / x for x in run], "rtf_incl": [duration_s / x for x in total],
-        "setup_ms": [1e3 * x for x in setup],
+        "rtf_excl_cpu": [duration_s / x for x in run_cpu],
+        "rtf_incl_cpu": [duration_s / x for x in total_cpu],
+        "setup_ms": [1e3 * x for x in setup], "setup_memo_ms": [1e3 * x for x in memo],
         "setup_s": min(setup), "run_s": min(run),
         "rtf_including_setup": duration_s / min(total),
         "rtf_excluding_setup": duration_s / min(run),
@@ -96,14 +107,16 @@ from terra_ros.core import testbed, testbed_kernel
 from terra_ros.core.config import load_config
 cfg = load_config(sys.argv[1])
 t1 = time.perf_counter()
-testbed_kernel.use_compiled()
+if testbed_kernel.use_compiled():         # numba's compiled code loaded from its cache
+    testbed.VirtualTestbed(cfg.with_overrides(load_N=cfg.rig.normal_load_N * 1.01)).advance(2)
 t2 = time.perf_counter()
+c2 = time.process_time()
 tb = testbed.VirtualTestbed(cfg, seed=0)
 t3 = time.perf_counter()
 tb.advance(int(round(float(sys.argv[2]) * cfg.run.sample_rate_Hz)))
 t4 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "kernel_load_s": t2 - t1, "setup_s": t3 - t2,
-                  "run_s": t4 - t3}))
+                  "run_s": t4 - t3, "cpu_s": time.process_time() - c2}))
 """
 
 
@@ -118,6 +131,7 @@ def bench_cold(preset: str, duration_s: float, repeat: int, loop: str) -> dict:
         res.append(json.loads(out.stdout.strip().splitlines()[-1]))
     incl = [duration_s / (r["setup_s"] + r["run_s"]) for r in res]
     return {"preset": preset, "loop": loop, "rtf_incl_setup": incl,
+            "rtf_incl_setup_cpu": [duration_s / r["cpu_s"] for r in res],
             "setup_ms": [1e3 * r["setup_s"] for r in res],
             "kernel_load_s": [r["kernel_load_s"] for r in res],
             "import_s": [r["import_s"] for r in res]}
@@ -197,26 +211,33 @@ def main(argv=None) -> int:
     print(f"virtual testbed, {args.duration:g} s at 1 kHz, median (min-max) of {args.repeat} "
           f"runs, one process, one core; {os.cpu_count()} cores, load average "
           f"{load0[0]:.2f} at the start, {load[0]:.2f} at the end")
-    print(f"{'preset':<38} {'loop':<9} {'set-up':>8} {'RTF excl. set-up':>22} "
-          f"{'RTF incl. set-up':>22}")
+    print("real-time factor = simulated s / wall s (and / CPU s of this process: less "
+          "sensitive to other load); set-up = static sinkage + force tables, built (memo "
+          "off) and found in the memo")
+    print(f"{'preset':<38} {'loop':<9} {'set-up':>8} {'memo':>7} {'RTF excl. set-up':>22} "
+          f"{'(by CPU)':>22} {'RTF incl. set-up':>22} {'(by CPU)':>22}")
     by = {(r["preset"], r["loop"]): r for r in runs}
     for r in runs:
         print(f"{r['preset']:<38} {r['loop']:<9} {statistics.median(r['setup_ms']):6.1f}ms "
-              f"{_mm(r['rtf_excl']):>22} {_mm(r['rtf_incl']):>22}")
+              f"{statistics.median(r['setup_memo_ms']):5.2f}ms "
+              f"{_mm(r['rtf_excl']):>22} {_mm(r['rtf_excl_cpu']):>22} "
+              f"{_mm(r['rtf_incl']):>22} {_mm(r['rtf_incl_cpu']):>22}")
     if "compiled" in loops:
         print("compiled / python, ratio of the medians (same run):")
         for cfg in cases:
             c, p = by[(cfg.name, "compiled")], by[(cfg.name, "python")]
             print(f"  {cfg.name:<36} excl. set-up "
                   f"{statistics.median(c['rtf_excl']) / statistics.median(p['rtf_excl']):5.1f}x"
+                  f" (CPU {statistics.median(c['rtf_excl_cpu']) / statistics.median(p['rtf_excl_cpu']):4.1f}x)"
                   f"   incl. set-up "
-                  f"{statistics.median(c['rtf_incl']) / statistics.median(p['rtf_incl']):5.1f}x")
+                  f"{statistics.median(c['rtf_incl']) / statistics.median(p['rtf_incl']):5.1f}x"
+                  f" (CPU {statistics.median(c['rtf_incl_cpu']) / statistics.median(p['rtf_incl_cpu']):4.1f}x)")
     print()
     print(f"cold: a fresh process, one {args.duration:g} s run including the set-up "
-          "(import and kernel load timed apart)")
+          "(import and kernel load timed apart); RTF by wall and by CPU")
     for r in cold:
         print(f"{r['preset']:<38} {r['loop']:<9} {statistics.median(r['setup_ms']):6.1f}ms "
-              f"{_mm(r['rtf_incl_setup']):>22}   kernel load "
+              f"{_mm(r['rtf_incl_setup']):>22} {_mm(r['rtf_incl_setup_cpu']):>22}   kernel load "
               f"{statistics.median(r['kernel_load_s']):.2f}s, import "
               f"{statistics.median(r['import_s']):.2f}s")
     print()

@@ -110,43 +110,96 @@ class _Progress:
             self.last = now
 
 
+#: runs longer than this many samples are recorded streaming (see make_bag)
+STREAM_ABOVE_SAMPLES = 300_000
+#: a streamed recording holds one simulated second at a time: only a sanity limit
+MAX_STREAM_SAMPLES = 1_000_000_000
+
+
+def schedule_segments(cfg: TestbedConfig, duration_s: float, schedule=None):
+    """[(k0, k1, slip)] sample ranges of constant slip; ``schedule`` [(t_start_s, slip)]."""
+    fs = cfg.run.sample_rate_Hz
+    n_total = int(round(duration_s * fs))
+    if n_total < 2:
+        raise ConfigError(f"duration {duration_s:g} s gives fewer than two samples at {fs:g} Hz")
+    changes = sorted(schedule or [(0.0, cfg.run.slip)])
+    bounds = [int(round(t * fs)) for t, _ in changes] + [n_total]
+    out = []
+    for (t_start, slip), k0, k1 in zip(changes, bounds[:-1], bounds[1:]):
+        k0, k1 = max(k0, 0), min(k1, n_total)
+        if k1 > k0:
+            out.append((k0, k1, float(slip)))
+    return out
+
+
+def iter_schedule(cfg: TestbedConfig, duration_s: float, *, seed: int = 0, effects=(),
+                  schedule=None, progress=None):
+    """The testbed run as blocks of at most one simulated second (set_slip at each change)."""
+    from ..core.testbed import VirtualTestbed   # scipy: only when simulating
+    fs = cfg.run.sample_rate_Hz
+    segs = schedule_segments(cfg, duration_s, schedule)
+    tb = VirtualTestbed(cfg, seed=seed, effects=effects)
+    for k0, k1, slip in segs:
+        if not math.isclose(slip, tb.slip):
+            tb.set_slip(slip)
+        k = k0
+        while k < k1:
+            m = min(k1 - k, int(fs))            # one simulated second per block
+            yield tb.advance(m)
+            k += m
+            if progress:
+                progress(k / fs)
+
+
 def simulate_schedule(cfg: TestbedConfig, duration_s: float, *, seed: int = 0, effects=(),
                       schedule=None, progress=None):
     """Run the testbed; ``schedule`` is a list of (t_start_s, slip) applied with set_slip.
 
     Returns the SampleBlock and the segments [(t0, t1, slip)] of constant slip.
     """
-    from ..core.testbed import SampleBlock, VirtualTestbed   # scipy: only when simulating
+    from ..core.testbed import SampleBlock
     fs = cfg.run.sample_rate_Hz
-    n_total = int(round(duration_s * fs))
-    if n_total < 2:
-        raise ConfigError(f"duration {duration_s:g} s gives fewer than two samples at {fs:g} Hz")
-    tb = VirtualTestbed(cfg, seed=seed, effects=effects)
-    changes = sorted(schedule or [(0.0, cfg.run.slip)])
-    bounds = [int(round(t * fs)) for t, _ in changes] + [n_total]
-    blocks, segments = [], []
-    for (t_start, slip), k0, k1 in zip(changes, bounds[:-1], bounds[1:]):
-        k0, k1 = max(k0, 0), min(k1, n_total)
-        if k1 <= k0:
-            continue
-        if not math.isclose(slip, tb.slip):
-            tb.set_slip(slip)
-        k = k0
-        while k < k1:
-            m = min(k1 - k, int(fs))            # one simulated second per block
-            blocks.append(tb.advance(m))
-            k += m
-            if progress:
-                progress(k / fs)
-        segments.append((k0 / fs, k1 / fs, float(slip)))
+    segments = [(k0 / fs, k1 / fs, slip) for k0, k1, slip in
+                schedule_segments(cfg, duration_s, schedule)]
+    blocks = list(iter_schedule(cfg, duration_s, seed=seed, effects=effects, schedule=schedule,
+                                progress=progress))
     return SampleBlock.concatenate(blocks), segments
+
+
+def _steady_windows(segments, settle_s: float):
+    # steady state: after the settle time, and the second half of each segment
+    return [(max(t0 + 0.5 * (t1 - t0), settle_s), t1, slip) for t0, t1, slip in segments]
+
+
+class _SteadySums:
+    """Streaming version of _steady_means (sums per window; for streamed recordings)."""
+
+    def __init__(self, segments, settle_s: float):
+        self.windows = _steady_windows(segments, settle_s)
+        self.sums = [np.zeros(5) for _ in self.windows]       # n, A, A^2, omega, W
+
+    def add(self, block) -> None:
+        for (lo, t1, _), acc in zip(self.windows, self.sums):
+            m = (block.t_s >= lo) & (block.t_s < t1)
+            if m.any():
+                a = block.amplitude_Pa[m]
+                acc += (m.sum(), a.sum(), (a * a).sum(), block.omega_rad_s[m].sum(),
+                        block.normal_load_N[m].sum())
+
+    def means(self) -> list[dict]:
+        out = []
+        for (lo, t1, slip), (n, a, a2, om, w) in zip(self.windows, self.sums):
+            if n < 2:
+                continue
+            out.append({"t0_s": float(lo), "t1_s": float(t1), "slip": slip,
+                        "amplitude_Pa": float(a / n), "amplitude_Pa_rms": float(math.sqrt(a2 / n)),
+                        "omega_rad_s": float(om / n), "normal_load_N": float(w / n)})
+        return out
 
 
 def _steady_means(block, segments, settle_s: float) -> list[dict]:
     out = []
-    for t0, t1, slip in segments:
-        # steady state: after the settle time, and the second half of each segment
-        lo = max(t0 + 0.5 * (t1 - t0), settle_s)
+    for lo, t1, slip in _steady_windows(segments, settle_s):
         m = (block.t_s >= lo) & (block.t_s < t1)
         if m.sum() < 2:
             continue
@@ -163,12 +216,21 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
              declare_dynamic: bool = True, slip_steps=None, step_every_s: float | None = None,
              settle_s: float = 0.0, decimate: int = 1, truth_samples: bool = True,
              overwrite: bool = False, compression_level: int | None = None,
-             extra_truth: dict | None = None, progress: bool = False) -> dict:
+             extra_truth: dict | None = None, progress: bool = False,
+             stream: bool | None = None) -> dict:
     """Simulate ``cfg`` and write a contract bag at ``out``; returns a summary dict.
 
     ``declared_cfg`` is what /testbed/config declares (default ``cfg``; e.g. the preset's
     soil when ``cfg`` has other soil).  ``settle_s`` of simulated time are dropped; with
     ``decimate`` k only every k-th sample is kept (the declared sample rate is divided by k).
+
+    ``stream`` (default: runs of more than STREAM_ABOVE_SAMPLES samples) records with memory
+    that does not grow with the run: a first pass over the run computes the steady-state
+    means /sim/truth holds (it is written first), a second pass simulates the same run
+    again, one simulated second at a time, into :class:`~terra_ros.core.bagio.BagWriter`.
+    The samples are the same; the truth's means are sums over blocks instead of numpy's
+    pairwise mean (equal to ~1e-15 relative).  Shorter runs are simulated in memory (the
+    bundled bags keep their bytes).
     """
     out = Path(out)
     if out.exists() and not overwrite:
@@ -195,21 +257,38 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
         raise ConfigError("decimation factor must be >= 1")
     total = settle_s + duration_s
     from .sim import MAX_SAMPLES          # one run is held in memory, as for `sim`
-    if total * cfg.run.sample_rate_Hz > MAX_SAMPLES:
+    n_total = total * cfg.run.sample_rate_Hz
+    if stream is None:
+        stream = n_total > STREAM_ABOVE_SAMPLES
+    if stream and n_total > MAX_STREAM_SAMPLES:
+        raise ConfigError(f"--settle + --duration {total:g} s at {cfg.run.sample_rate_Hz:g} Hz is "
+                          f"{n_total:.3g} samples, more than {MAX_STREAM_SAMPLES:.0e} in one bag")
+    if not stream and n_total > MAX_SAMPLES:
         raise ConfigError(f"--settle + --duration {total:g} s at {cfg.run.sample_rate_Hz:g} Hz is "
                           f"{total * cfg.run.sample_rate_Hz:.3g} samples, more than "
                           f"{MAX_SAMPLES:.0e} in one bag")
     cfg = cfg.with_overrides(duration_s=total)      # the truth records what was simulated
     label = f"record {out.name}"
     t_wall = time.perf_counter()
-    block, segments = simulate_schedule(cfg, total, seed=seed, effects=effects, schedule=schedule,
-                                        progress=_Progress(label, total, progress))
+    run = dict(seed=seed, effects=effects, schedule=schedule)
+    fs = cfg.run.sample_rate_Hz
+    segments = [(k0 / fs, k1 / fs, slip) for k0, k1, slip in schedule_segments(cfg, total, schedule)]
+    if stream:
+        sums = _SteadySums(segments, settle_s)
+        for blk in iter_schedule(cfg, total, progress=_Progress(label + " (pass 1: truth)",
+                                                                total, progress), **run):
+            sums.add(blk)
+        means = sums.means()
+        block = None
+    else:
+        block, segments = simulate_schedule(cfg, total, progress=_Progress(label, total, progress),
+                                            **run)
+        means = _steady_means(block, segments, settle_s)
+        keep = block.t_s >= settle_s - 0.5 / cfg.run.sample_rate_Hz
+        block = block.slice(np.flatnonzero(keep)[::decimate])
+        if len(block) < 2:
+            raise ConfigError("nothing left to record after --settle and decimation")
     sim_wall = time.perf_counter() - t_wall
-    means = _steady_means(block, segments, settle_s)
-    keep = block.t_s >= settle_s - 0.5 / cfg.run.sample_rate_Hz
-    block = block.slice(np.flatnonzero(keep)[::decimate])
-    if len(block) < 2:
-        raise ConfigError("nothing left to record after --settle and decimation")
 
     decl = declared_cfg or cfg
     declared = contract_config_dict(decl.with_overrides(slip=cfg.run.slip), declare_dynamic=declare_dynamic)
@@ -235,15 +314,50 @@ def make_bag(cfg: TestbedConfig, out, *, duration_s: float | None = None, seed: 
     }
     if extra_truth:
         truth.update(extra_truth)
-    if progress:
-        print(f"{label}: writing {len(block)} samples", file=sys.stderr, flush=True)
     t_wall = time.perf_counter()
-    bagio.write_bag(out, block, declared, truth=truth, overwrite=overwrite,
-                    truth_samples=truth_samples, compression_level=compression_level)
-    write_wall = time.perf_counter() - t_wall
-    return {"path": str(out), "samples": len(block), "duration_s": float(block.t_s[-1] - block.t_s[0]),
+    if stream:
+        n_kept, t_first, t_last = _record_streaming(
+            cfg, total, run, out, declared, truth, settle_s, decimate,
+            dict(overwrite=overwrite, truth_samples=truth_samples,
+                 compression_level=compression_level),
+            _Progress(label + " (pass 2: writing)", total, progress))
+        write_wall = time.perf_counter() - t_wall
+    else:
+        if progress:
+            print(f"{label}: writing {len(block)} samples", file=sys.stderr, flush=True)
+        bagio.write_bag(out, block, declared, truth=truth, overwrite=overwrite,
+                        truth_samples=truth_samples, compression_level=compression_level)
+        write_wall = time.perf_counter() - t_wall
+        n_kept, t_first, t_last = len(block), float(block.t_s[0]), float(block.t_s[-1])
+    return {"path": str(out), "samples": n_kept, "duration_s": float(t_last - t_first),
             "size_bytes": bagio.bag_size_bytes(out), "sim_wall_s": sim_wall,
             "write_wall_s": write_wall, "truth": truth, "declared": declared}
+
+
+def _record_streaming(cfg, total, run, out, declared, truth, settle_s, decimate, writer_kw,
+                      progress):
+    """Pass 2 of a streamed recording: simulate again and write block by block.
+
+    Keeps the samples the in-memory path keeps (t >= settle - dt/2, then every
+    ``decimate``-th counted from the first kept one).  Returns (samples, t_first, t_last).
+    """
+    thr = settle_s - 0.5 / cfg.run.sample_rate_Hz
+    seen = 0                       # kept-before-decimation samples so far
+    n_kept, t_first, t_last = 0, None, None
+    with bagio.BagWriter(out, declared, truth, **writer_kw) as w:
+        for blk in iter_schedule(cfg, total, progress=progress, **run):
+            idx = np.flatnonzero(blk.t_s >= thr)
+            sel = idx[(seen + np.arange(len(idx))) % decimate == 0]
+            seen += len(idx)
+            if len(sel):
+                part = blk.slice(sel)
+                w.write_block(part)
+                n_kept += len(part)
+                t_first = float(part.t_s[0]) if t_first is None else t_first
+                t_last = float(part.t_s[-1])
+        if n_kept < 2:
+            raise ConfigError("nothing left to record after --settle and decimation")
+    return n_kept, t_first, t_last
 
 
 def run(args) -> int:

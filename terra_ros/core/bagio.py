@@ -248,113 +248,235 @@ def write_bag(out_dir, block, declared: Mapping, truth: Mapping | None = None,
     temporary directory next to ``out_dir`` and moved into place at the end, so an existing
     bag is only replaced (``overwrite=True``) once the new one is complete.  Chunks are
     zstd-compressed (rosbags' default level unless ``compression_level``, e.g. 19 for
-    bundled bags).
+    bundled bags).  One :class:`BagWriter` with one block: the same bytes as writing the
+    samples block by block.
 
     Sources that measure less (CONTRACT "Channels not measured"): ``omit_topics`` leaves
     optional topics out (``/wheel/sinkage``); ``topic_offset_ns`` / ``topic_every`` give a
     topic its own clock (stamps shifted by an offset) and rate (every k-th sample).
     """
-    from rosbags.rosbag2 import Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+    with BagWriter(out_dir, declared, truth, overwrite, truth_samples=truth_samples,
+                   truth_block=truth_block, start_ns=start_ns, compress=compress,
+                   compression_level=compression_level, omit_topics=omit_topics,
+                   topic_offset_ns=topic_offset_ns, topic_every=topic_every) as w:
+        w.write_block(block)
+    return Path(out_dir)
 
-    out = Path(out_dir)
-    if out.exists():
-        if not overwrite:
-            raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
-        if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
-            raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
-    if not isinstance(declared, Mapping):
-        raise BagError("write_bag: declared must be the /testbed/config mapping")
-    for t in omit_topics:
-        if t not in OPTIONAL_TOPICS:
-            raise BagError(f"write_bag: {t} is not an optional topic ({', '.join(OPTIONAL_TOPICS)})")
-    ns = _stamps(block.t_s, start_ns)
-    n = len(ns)
-    cols = {}
-    for name in MEASUREMENT_FIELDS:
-        a = np.asarray(getattr(block, name), dtype=np.float64)
-        if a.shape != (n,):
-            raise BagError(f"write_bag: {name} has shape {a.shape}, expected ({n},)")
-        cols[name] = a
-    sec = ns // 1_000_000_000
-    nsec = ns % 1_000_000_000
-    if sec.max() > 2**31 - 1:
-        raise BagError("write_bag: stamps beyond 2038 do not fit builtin_interfaces/Time.sec")
 
-    tpls = _templates()
-    payload = {}
-    for topic, tpl in tpls.items():
-        off = int((topic_offset_ns or {}).get(topic, 0))
-        payload[topic] = (_encode(tpl, sec, nsec, cols) if not off else
-                          _encode(tpl, (ns + off) // 1_000_000_000, (ns + off) % 1_000_000_000, cols))
-    sizes = {topic: len(tpl.data) for topic, tpl in tpls.items()}
+class _Rows:
+    """The fields of a sample block that a bag holds, as plain arrays (a pending tail)."""
 
-    ts = typestore()
-    String = ts.types["std_msgs/msg/String"]
-    config_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(declared)), "std_msgs/msg/String"))
-    truth_raw = None
-    if truth is not None:
-        truth_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(truth)), "std_msgs/msg/String"))
-    samples = []
-    if truth is not None and truth_samples and all(hasattr(block, f) for f in TRUTH_FIELDS):
-        samples = _truth_sample_messages(block, ns, truth_block)
+    def __init__(self, arrays: dict):
+        self.__dict__.update(arrays)
+        self.n = len(arrays["t_s"])
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    tmp = tmp_root / out.name
-    try:
-        writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
-        if compress:
+
+class BagWriter:
+    """Write a contract bag block by block, with memory that does not grow with the bag.
+
+    ``/testbed/config`` and ``/sim/truth`` are written first (at the first sample's stamp),
+    then each block's samples in time order; ``/sim/samples`` messages hold ``truth_block``
+    samples counted from the bag's first sample, so a tail shorter than that waits for the
+    next block (or :meth:`close`).  The messages, their order and therefore the file's
+    bytes are those of :func:`write_bag` on the concatenated blocks.  Topics with their own
+    clock or rate (``topic_offset_ns``, ``topic_every``) are written one topic after the
+    other: those bags are held until :meth:`close` (not streamed).  Use as a context
+    manager; an exception leaves no bag behind (an existing one is kept).
+    """
+
+    def __init__(self, out_dir, declared: Mapping, truth: Mapping | None = None,
+                 overwrite: bool = False, *, truth_samples: bool = True, truth_block: int = 100,
+                 start_ns: int = 0, compress: bool = True, compression_level: int | None = None,
+                 omit_topics=(), topic_offset_ns: Mapping | None = None,
+                 topic_every: Mapping | None = None):
+        out = Path(out_dir)
+        if out.exists():
+            if not overwrite:
+                raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
+            if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
+                raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+        if not isinstance(declared, Mapping):
+            raise BagError("write_bag: declared must be the /testbed/config mapping")
+        for t in omit_topics:
+            if t not in OPTIONAL_TOPICS:
+                raise BagError(f"write_bag: {t} is not an optional topic ({', '.join(OPTIONAL_TOPICS)})")
+        self.out = out
+        self.start_ns = int(start_ns)
+        self.per = max(1, int(truth_block))
+        self._omit = tuple(omit_topics)
+        self._offset_ns = dict(topic_offset_ns or {})
+        self._every = dict(topic_every or {})
+        self._held: list | None = [] if (self._offset_ns or self._every) else None
+        self._tpls = _templates()
+        self._sizes = {topic: len(tpl.data) for topic, tpl in self._tpls.items()}
+        ts = self._ts = typestore()
+        String = ts.types["std_msgs/msg/String"]
+        self._config_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(declared)),
+                                                  "std_msgs/msg/String"))
+        self._truth_raw = None
+        if truth is not None:
+            self._truth_raw = bytes(ts.serialize_cdr(String(data=dump_yaml(truth)),
+                                                     "std_msgs/msg/String"))
+        self._want_samples = truth is not None and truth_samples
+        self._compress, self._level = compress, compression_level
+        self._pending: _Rows | None = None
+        self._last_ns: int | None = None
+        self._writer = None
+        self._samples_ok: bool | None = None     # the blocks carry the truth fields
+        self._fields = ("t_s",) + MEASUREMENT_FIELDS
+        self.samples = 0
+
+    # -- context manager -------------------------------------------------------------------
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    # -- writing ---------------------------------------------------------------------------
+    def _open(self) -> None:
+        from rosbags.rosbag2 import Writer
+        from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+        out = self.out
+        out.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        self._tmp = self._tmp_root / out.name
+        writer = Writer(self._tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+        if self._compress:
             writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         # a mapping, never null: rosbag2 (metadata version >= 6) reads custom_data as a map
         writer.set_custom_data("terra_ros.contract", "CONTRACT.md measurement bag")
         writer.open()
+        self._writer = writer
+        if self._compress and self._level is not None and hasattr(writer.storage, "compressor"):
+            from functools import partial
+
+            from rosbags.rosbag2 import storage_mcap
+            writer.storage.compressor = partial(storage_mcap.zstd.compress,
+                                                level=int(self._level))
+        ts = self._ts
+        latched = [_qos("transient_local", 1)]
+        streamed = [_qos("volatile", MEASUREMENT_QOS_DEPTH)]
+        self._c_cfg = writer.add_connection(CONFIG, "std_msgs/msg/String", typestore=ts,
+                                            offered_qos_profiles=latched)
+        self._conns = {topic: writer.add_connection(topic, msgtype, typestore=ts,
+                                                    offered_qos_profiles=streamed)
+                       for topic, msgtype in MEASUREMENT_TOPICS.items() if topic not in self._omit}
+        self._c_truth = self._c_samp = None
+        if self._truth_raw is not None:
+            self._c_truth = writer.add_connection(SIM_TRUTH, "std_msgs/msg/String", typestore=ts,
+                                                  offered_qos_profiles=latched)
+        if self._samples_ok:
+            self._c_samp = writer.add_connection(SIM_SAMPLES, "std_msgs/msg/Float64MultiArray",
+                                                 typestore=ts, offered_qos_profiles=streamed)
+
+    def write_block(self, block) -> None:
+        """Append a block of samples (a SampleBlock or anything with its array fields)."""
+        if self._samples_ok is None:
+            self._samples_ok = self._want_samples and all(hasattr(block, f) for f in TRUTH_FIELDS)
+            if self._samples_ok:
+                self._fields = self._fields + TRUTH_FIELDS
+        t = np.asarray(block.t_s, dtype=np.float64)
+        if t.ndim != 1:
+            raise BagError("write_bag: the sample block is empty")
+        n = len(t)
+        if n == 0:
+            return
+        arrays = {"t_s": t}
+        for name in self._fields[1:]:
+            a = np.asarray(getattr(block, name), dtype=np.float64)
+            if a.shape != (n,):
+                raise BagError(f"write_bag: {name} has shape {a.shape}, expected ({n},)")
+            arrays[name] = a
+        if self._pending is not None:
+            arrays = {k: np.concatenate([getattr(self._pending, k), v]) for k, v in arrays.items()}
+            self._pending = None
+        rows = _Rows(arrays)
+        if self._held is not None:          # own clocks/rates: written whole at close()
+            self._pending = rows
+            return
+        if self._samples_ok:
+            # /sim/samples messages span truth_block samples: keep a shorter tail for later
+            start = self.samples
+            cut = rows.n - (start + rows.n) % self.per
+            if cut < rows.n:
+                self._pending = _Rows({k: v[cut:] for k, v in arrays.items()})
+                rows = _Rows({k: v[:cut] for k, v in arrays.items()})
+        if rows.n:
+            self._write_rows(rows)
+
+    def _write_rows(self, rows: _Rows) -> None:
+        ns = _stamps(rows.t_s, self.start_ns)
+        if self._last_ns is not None and int(ns[0]) <= self._last_ns:
+            raise BagError("write_bag: t_s must increase strictly (after rounding to ns)")
+        sec = ns // 1_000_000_000
+        nsec = ns % 1_000_000_000
+        if sec.max() > 2**31 - 1:
+            raise BagError("write_bag: stamps beyond 2038 do not fit builtin_interfaces/Time.sec")
+        cols = {name: getattr(rows, name) for name in MEASUREMENT_FIELDS}
+        payload = {}
+        for topic, tpl in self._tpls.items():
+            off = int(self._offset_ns.get(topic, 0))
+            payload[topic] = (_encode(tpl, sec, nsec, cols) if not off else
+                              _encode(tpl, (ns + off) // 1_000_000_000, (ns + off) % 1_000_000_000,
+                                      cols))
+        samples = []
+        if self._samples_ok:
+            samples = _truth_sample_messages(rows, ns, self.per)
+        if self._writer is None:
+            self._open()
+            t0 = int(ns[0])
+            self._writer.write(self._c_cfg, t0, self._config_raw)
+            if self._c_truth is not None:
+                self._writer.write(self._c_truth, t0, self._truth_raw)
         try:
-            if compress and compression_level is not None and hasattr(writer.storage, "compressor"):
-                from functools import partial
-
-                from rosbags.rosbag2 import storage_mcap
-                writer.storage.compressor = partial(storage_mcap.zstd.compress,
-                                                    level=int(compression_level))
-            _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples,
-                            omit_topics, topic_offset_ns or {}, topic_every or {})
+            _write_messages(self._writer, self._conns, self._c_samp, ns, payload, self._sizes,
+                            samples, self._omit, self._offset_ns, self._every)
         except BaseException:
-            writer.abort()
+            self.abort()
             raise
-        writer.close()
-        for mcap_file in tmp.glob("*.mcap"):
-            add_chunk_crcs(mcap_file)
-        if out.exists():
-            backup = tmp_root / (out.name + ".old")
-            os.replace(out, backup)
-            os.replace(tmp, out)
-        else:
-            os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp_root, ignore_errors=True)
-    return out
+        self._last_ns = int(ns[-1])
+        self.samples += rows.n
+
+    def close(self) -> Path:
+        """Write the pending tail, finish the file and move the bag into place."""
+        if self._pending is not None:
+            rows, self._pending = self._pending, None
+            self._write_rows(rows)
+        if self._writer is None:
+            raise BagError("write_bag: the sample block is empty")
+        out = self.out
+        try:
+            self._writer.close()
+            for mcap_file in self._tmp.glob("*.mcap"):
+                add_chunk_crcs(mcap_file)
+            if out.exists():
+                backup = self._tmp_root / (out.name + ".old")
+                os.replace(out, backup)
+                os.replace(self._tmp, out)
+            else:
+                os.replace(self._tmp, out)
+        finally:
+            shutil.rmtree(self._tmp_root, ignore_errors=True)
+            self._writer = None
+        return out
+
+    def abort(self) -> None:
+        """Drop what was written (an existing bag at the destination is kept)."""
+        if self._writer is not None:
+            try:
+                self._writer.abort()
+            finally:
+                shutil.rmtree(self._tmp_root, ignore_errors=True)
+                self._writer = None
 
 
-def _write_messages(writer, ts, ns, payload, sizes, config_raw, truth_raw, samples,
+def _write_messages(writer, conns, c_samp, ns, payload, sizes, samples,
                     omit=(), offset_ns=None, every=None) -> None:
-    latched = [_qos("transient_local", 1)]
-    streamed = [_qos("volatile", MEASUREMENT_QOS_DEPTH)]
-    c_cfg = writer.add_connection(CONFIG, "std_msgs/msg/String", typestore=ts,
-                                  offered_qos_profiles=latched)
-    conns = {topic: writer.add_connection(topic, msgtype, typestore=ts,
-                                          offered_qos_profiles=streamed)
-             for topic, msgtype in MEASUREMENT_TOPICS.items() if topic not in omit}
-    c_truth = c_samp = None
-    if truth_raw is not None:
-        c_truth = writer.add_connection(SIM_TRUTH, "std_msgs/msg/String", typestore=ts,
-                                        offered_qos_profiles=latched)
-    if samples:
-        c_samp = writer.add_connection(SIM_SAMPLES, "std_msgs/msg/Float64MultiArray",
-                                       typestore=ts, offered_qos_profiles=streamed)
-    t0 = int(ns[0])
-    writer.write(c_cfg, t0, config_raw)
-    if c_truth is not None:
-        writer.write(c_truth, t0, truth_raw)
     order = [(conns[t], memoryview(payload[t]), sizes[t]) for t in MEASUREMENT_TOPICS
              if t not in omit]
     write = writer.write
@@ -411,16 +533,19 @@ def add_chunk_crcs(mcap_path) -> int:
 
     patched = 0
     with open(mcap_path, "r+b") as f:
-        data = f.read()
+        size = os.fstat(f.fileno()).st_size
         pos = 8                                   # after the magic
-        while pos + 9 <= len(data):
-            op = data[pos]
-            (length,) = struct.unpack_from("<Q", data, pos + 1)
+        # record by record (one chunk in memory at a time: the file may be long)
+        while pos + 9 <= size:
+            f.seek(pos)
+            head = f.read(9)
+            op = head[0]
+            (length,) = struct.unpack_from("<Q", head, 1)
             body = pos + 9
             if op == 0x0F:                        # DataEnd: the summary follows
                 break
             if op == 0x06:
-                usize, crc, raw = _chunk(data, body)
+                usize, crc, raw = _chunk(f.read(length), 0)
                 if raw is not None and crc == 0 and len(raw) == usize:
                     f.seek(body + 24)
                     f.write(struct.pack("<I", crc32(raw)))
