@@ -14,7 +14,7 @@
     rate_factor: 1.0              # simulated seconds per wall-clock second
     publish_clock: false          # true: publish /clock (stamps from 0), run consumers with use_sim_time
     batch_period_s: 0.02          # simulated block computed at a time [s] (20 samples at 1 kHz)
-    publish_period_s: 0.002       # publishing tick [s]: 2 samples a tick at 1 kHz (a depth-5 best-effort queue keeps up)
+    publish_period_s: 0.001       # publishing tick [s]: 1 sample a tick at 1 kHz (a depth-5 best-effort queue keeps up)
     truth_period_s: 1.0           # simulated seconds between /sim/truth messages
     qos_depth: 2000               # history depth of the measurement publishers (reliable resend window)
     mute: ""                      # fault injection: comma-separated measurement topics not published

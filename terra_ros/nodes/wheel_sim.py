@@ -10,7 +10,7 @@ Names are relative (``wheel/wrench`` ...): at the root namespace they are the co
 (``/clock`` stays global).
 
 Pacing: the testbed is computed ``batch_period_s`` (20 ms) at a time, but its samples go out
-at most a few samples apart: a steady-clock tick every ``publish_period_s`` (2 ms) publishes the
+one sample period apart: a steady-clock tick every ``publish_period_s`` (1 ms) publishes the
 samples that are due (``rate_factor`` x real time), each with its own stamp (sample k at
 k / sample_rate).  A depth-5 best-effort subscriber (``ros2 topic hz``) therefore never sees
 a burst of 20 (benchmarks/bench_pacing.py measures what that costs).
@@ -63,8 +63,8 @@ PARAMS = {
     "publish_clock": (False, "publish /clock (stamps from 0): consumers use use_sim_time"),
     "batch_period_s": (0.02, "simulated block computed at a time [s]; its samples go out one "
                        "per sample period (a depth-5 best-effort subscriber keeps up)", (1e-3, 1.0)),
-    "publish_period_s": (0.002, "wall-clock period of the publishing tick [s]: 0.002 = two "
-                         "samples a tick at 1 kHz, within a depth-5 best-effort queue",
+    "publish_period_s": (0.001, "wall-clock period of the publishing tick [s]: 0.001 = one "
+                         "sample a tick at 1 kHz (a depth-5 best-effort queue keeps up)",
                          (1e-4, 1.0)),
     "truth_period_s": (1.0, "simulated time between sim/truth messages [s]", (0.0, 3600.0)),
     "qos_depth": (2000, "history depth of the measurement publishers (resend window)",
