@@ -282,23 +282,57 @@ def test_passive_pieces_hand_computed_for_the_test_sand():
 
 
 def _ref_mean_passive(z, wheel_angle, slip, wheel, soil, contact):
-    """Eqs. 5.4-5.7 as described in the thesis, with the interpretation of DEVELOPING.md:
-    grouser k at theta_k = 2 pi k / n_g - wheel angle; surcharge = mean static sigma over
-    [theta_k - l_qp/r, theta_k] clipped to the contact; passive stress at the tip depth h_b."""
+    """Eqs. 5.4-5.7 as read in docs/grouser.md: grouser k at theta_k = 2 pi k / n_g - wheel
+    angle; surcharge = mean static sigma over the arc just ahead of the grouser,
+    [theta_k, theta_k + min(l_qp/r, 2 pi/n_g)] clipped to the contact; passive stress at the
+    tip, h_b below the rim."""
     tf, tr, tm = _angles(z, slip, wheel, contact)
     nphi = math.tan(math.pi / 4 + math.radians(soil.phi_deg) / 2) ** 2
     lqp = wheel.grouser_height_m / math.tan(math.pi / 4 - math.radians(soil.phi_deg) / 2) ** 2
+    arc = min(lqp / wheel.radius_m, 2 * math.pi / wheel.grouser_count)
     vals = []
     for k in range(wheel.grouser_count):
         th = math.remainder(2 * math.pi * k / wheel.grouser_count - wheel_angle, 2 * math.pi)
         if not tr <= th <= tf:
             continue
-        lo, hi = max(th - lqp / wheel.radius_m, tr), th
-        q = integrate.quad(lambda t: ref_sigma(t, z, slip, wheel, soil, contact), lo, hi,
-                           points=[tm] if lo < tm < hi else None, epsrel=1e-10)[0] / (hi - lo)
+        lo, hi = th, min(th + arc, tf)
+        if hi - lo < 1e-12:
+            q = 0.0        # the front-most grouser exactly at theta_f: sigma(theta_f) = 0
+        else:
+            q = integrate.quad(lambda t: ref_sigma(t, z, slip, wheel, soil, contact), lo, hi,
+                               points=[tm] if lo < tm < hi else None, epsrel=1e-10)[0] / (hi - lo)
         vals.append(soil.gamma_N_per_m3 * wheel.grouser_height_m * nphi + q * nphi
                     + 2 * soil.c_Pa * math.sqrt(nphi))
     return sum(vals) / len(vals) if vals else 0.0
+
+
+def test_surcharge_arc_is_cut_at_the_next_grouser():
+    """16 x 23 mm: l_qp/r = 0.64 rad exceeds the spacing 0.39 rad, so the arc ends at the
+    next grouser ahead: the value equals the one computed with that shorter arc."""
+    w = replace(GROUSER.wheel, grouser_height_m=0.023)
+    s, c = GROUSER.soil, GROUSER.contact
+    z, thk = 0.012, -0.05
+    got = float(model.grouser_passive_stress(z, thk, 0.25, w, s, c))
+    uncut = float(model.grouser_passive_stress(
+        z, thk, 0.25, w, s, c, reading=model.GrouserReading(cut_at_next_grouser=False)))
+    tf, tr, tm = _angles(z, 0.25, w, c)
+    hi = min(thk + 2 * math.pi / 16, tf)
+    q = integrate.quad(lambda t: ref_sigma(t, z, 0.25, w, s, c), thk, hi,
+                       points=[tm] if thk < tm < hi else None)[0] / (hi - thk)
+    nphi = math.tan(math.pi / 4 + math.radians(s.phi_deg) / 2) ** 2
+    assert got == pytest.approx(s.gamma_N_per_m3 * 0.023 * nphi + q * nphi, rel=5e-3)
+    assert abs(uncut / got - 1) > 0.02
+
+
+def test_grouser_readings_differ_where_the_text_is_ambiguous():
+    """The alternatives of docs/grouser.md give different numbers (so the choice matters)."""
+    w, s, c = GROUSER.wheel, GROUSER.soil, GROUSER.contact
+    z, thk = 0.012, 0.1
+    vals = {rd: float(model.grouser_passive_stress(z, thk, 0.25, w, s, c, reading=rd))
+            for rd in (model.GrouserReading(), model.GrouserReading(surcharge_side="behind"),
+                       model.GrouserReading(surcharge_length="rankine"),
+                       model.GrouserReading(depth="tip"))}
+    assert len({round(v, 6) for v in vals.values()}) == 4
 
 
 @pytest.mark.parametrize("z,angle", [(0.004, 0.0), (0.004, 0.13), (0.009, 0.31), (0.0015, 0.05)])

@@ -327,24 +327,27 @@ def test_clipping_is_off_in_the_default_run():
 
 
 # --------------------------------------------------------------------------------------
-# the thesis' RMS tables (4.3, 4.4, 4.5, 5.2): >= 90 % of the cells within +-25 %,
+# the thesis' RMS tables (4.3, 4.4, 4.5, 5.2, 5.3): >= 90 % of the cells within +-25 %,
 # median |difference| <= 10 %
 # --------------------------------------------------------------------------------------
 def test_thesis_rms_model_columns_reproduced():
     from scripts.reproduce_tables import TOLERANCE, fraction_within, reproduce
 
     rows = reproduce(workers=2)
-    assert len(rows) == 45
-    assert {r["table"] for r in rows} == {"4.3", "4.4", "4.5", "5.2"}
+    assert len(rows) == 57
+    assert {r["table"] for r in rows} == {"4.3", "4.4", "4.5", "5.2", "5.3"}
     frac = fraction_within(rows)
+    # the grouser tables on their own (66 N tuning load and the released 48 N table)
+    for t in ("5.2", "5.3"):
+        assert fraction_within([r for r in rows if r["table"] == t]) >= 0.90, t
     worst = sorted(rows, key=lambda r: -abs(r["rel_diff"]))[:5]
     assert frac >= 0.90, [(r["table"], r["slip"], r["channel"], round(r["rel_diff"], 3))
                           for r in worst]
     assert TOLERANCE == 0.25
-    # the claim is a median |difference| of 5.9 % (docs/reproduction.md); held at < 2x.  With
+    # the claim is a median |difference| of 5.8 % over 57 cells (docs/reproduction.md); held at < 2x.  With
     # k'a and k'g scaled by 0.85 the fraction still passes (41 of 45) but the median is 15.6 %
     median = float(np.median([abs(r["rel_diff"]) for r in rows]))
-    assert median <= 0.10, f"median |model/thesis - 1| {median:.1%} (claimed 5.9 %)"
+    assert median <= 0.10, f"median |model/thesis - 1| {median:.1%} (claimed 5.8 %)"
     # each run is a steady state at its operating point
     for r in rows:
         assert r["mean"]["normal_force_N"] == pytest.approx(r["normal_load_N"], rel=5e-3)

@@ -282,8 +282,15 @@ def flow_value(phi_rad):
 
 
 def surcharge_length(grouser_height_m, phi_rad):
-    """l_qp = h_b / tan^2(45 deg - phi/2)  (Eq. 5.6)."""
+    """l_qp = h_b / tan^2(45 deg - phi/2) = h_b N_phi  (Eq. 5.6, as printed)."""
     return grouser_height_m / np.tan(np.pi / 4 - np.asarray(phi_rad) / 2) ** 2
+
+
+def rankine_wedge_length(grouser_height_m, phi_rad):
+    """h_b tan(45 deg + phi/2): the surface width of a Rankine passive wedge behind a blade of
+    height h_b (Wong, Theory of Ground Vehicles).  Not the thesis' Eq. 5.6; kept so that
+    ``scripts/reproduce_tables.py --readings`` can measure the alternative reading."""
+    return grouser_height_m * np.tan(np.pi / 4 + np.asarray(phi_rad) / 2)
 
 
 def passive_stress(depth_m, surcharge_Pa, soil: SoilParams):
@@ -305,27 +312,75 @@ def grouser_angles(wheel_angle_rad, grouser_count):
     return np.angle(np.exp(1j * th))
 
 
+@dataclass(frozen=True)
+class GrouserReading:
+    """How the grouser term's loosely specified pieces are read (docs/grouser.md).
+
+    ``surcharge_side``
+        ``ahead`` (default): q is the mean static normal stress over the arc *ahead* of the
+        grouser, [theta_k, theta_k + l_qp/r] towards theta_f.  Thesis Sec. 5.4: "the
+        surcharge which is the normal stress acting just ahead of the grousers"; Sec. 5.1.2.1:
+        the passive stresses act "on the front face of the grouser".  ``behind``: the arc
+        [theta_k - l_qp/r, theta_k] (the soil a driven grouser pushes backwards).
+    ``surcharge_length``
+        ``printed`` (default): Eq. 5.6 as printed, h_b N_phi; ``rankine``: h_b tan(45 + phi/2).
+    ``cut_at_next_grouser``
+        True (default): the arc ends at the neighbouring grouser on that side.  Sec. 5.1.2.1:
+        the surcharge "would come from the normal stress of the smooth wheel sections in
+        between the grousers".  Matters when l_qp/r exceeds the spacing 2 pi / n_g
+        (16 x 23 mm, 32 x 10 mm wheels).
+    ``depth``
+        ``height`` (default): Eq. 5.4's z is the grouser height h_b below the rim, the surface
+        on which q acts (the maximum passive stress is at the tip).  ``tip``: h_b plus the
+        rim's local depth below the undisturbed surface (overburden counted from the surface).
+    """
+
+    surcharge_side: str = "ahead"
+    surcharge_length: str = "printed"
+    cut_at_next_grouser: bool = True
+    depth: str = "height"
+
+
+#: the reading the model uses; ``scripts/reproduce_tables.py --readings`` swaps it per process
+GROUSER_READING = GrouserReading()
+
+
 def grouser_passive_stress(z, theta_k, slip, wheel: WheelParams, soil: SoilParams,
-                           contact: ContactParams, n_arc: int = 8):
+                           contact: ContactParams, n_arc: int = 8,
+                           reading: GrouserReading | None = None):
     """Maximum passive stress sigma_p [Pa] of one grouser at rim angle theta_k (Eq. 5.4).
 
-    Taken at the grouser tip, a depth h_b below the rim.  The surcharge q is the mean static
-    normal stress over the arc l_qp (Eq. 5.6) on the grouser's passive side: the soil it
-    pushes as the rim sweeps from front to rear, i.e. [theta_k - l_qp/r, theta_k], clipped to
-    the contact.  Behind the contact (theta_k < theta_r) the arc is empty, sigma(theta_r) = 0,
-    and the value continues as the surcharge-free sigma_p: continuous in (z, theta_k), which
-    the testbed's tables rely on; callers pick the grousers in contact.  Broadcasts.
+    Surcharge q (Eqs. 5.4-5.6 and the text of Sec. 5.1.2.1/5.4): the mean static normal stress
+    (Eq. 4.2) over the arc of length l_qp just ahead of the grouser, [theta_k, theta_k + l_qp/r],
+    cut at the next grouser ahead and clipped to the contact [theta_r, theta_f].  The stress
+    acts at the grouser tip, h_b below the rim (see :class:`GrouserReading` for the measured
+    alternatives).  Outside the contact the clipped arc shrinks to the contact edge, where the
+    static stress is zero, so the value is continuous in (z, theta_k), which the testbed's
+    tables rely on; callers pick the grousers in contact.  Broadcasts.
     """
+    rd = GROUSER_READING if reading is None else reading
     z, thk = np.broadcast_arrays(np.asarray(z, float), np.asarray(theta_k, float))
     h, r = wheel.grouser_height_m, wheel.radius_m
     tf, tr, tm = contact_angles(z, slip, wheel, contact)
-    hi = np.clip(thk, tr, tf)
-    lo = np.maximum(hi - surcharge_length(h, soil.phi_rad) / r, tr)
+    length = (surcharge_length(h, soil.phi_rad) if rd.surcharge_length == "printed"
+              else rankine_wedge_length(h, soil.phi_rad))
+    arc = float(length) / r
+    if rd.cut_at_next_grouser and wheel.grouser_count > 0:
+        arc = min(arc, 2 * np.pi / wheel.grouser_count)
+    if rd.surcharge_side == "ahead":
+        lo = np.clip(thk, tr, tf)
+        hi = np.maximum(np.minimum(thk + arc, tf), lo)
+    else:
+        hi = np.clip(thk, tr, tf)
+        lo = np.minimum(np.maximum(thk - arc, tr), hi)
     x, w = gauss_legendre_01(n_arc)
-    arc = lo[..., None] + (hi - lo)[..., None] * x                   # (..., n_arc)
-    sig = normal_stress_static(arc, tf[..., None], tr[..., None], tm[..., None], soil, wheel)
+    nodes = lo[..., None] + (hi - lo)[..., None] * x                 # (..., n_arc)
+    sig = normal_stress_static(nodes, tf[..., None], tr[..., None], tm[..., None], soil, wheel)
     q = np.sum(sig * w, axis=-1)                                      # mean over the arc
-    return passive_stress(h, q, soil)
+    depth = h
+    if rd.depth == "tip":
+        depth = h + np.maximum(z - r * (1.0 - np.cos(thk)), 0.0)
+    return passive_stress(depth, q, soil)
 
 
 def mean_passive_stress(z, wheel_angle_rad, slip, wheel: WheelParams, soil: SoilParams,

@@ -4,8 +4,8 @@
 # Units are the thesis' printed units and are part of each key: sinkage in millimetres
 # (sinkage_mm), forces in newtons.  terra_ros.data.thesis_tables() gives SI views.
 #
-# Tables 4.3/4.4/4.5 (smooth rigid wheel) and 5.2 (16 x 10 mm grousers): RMS values are
-# mean-adjusted RMS over the time spans of the thesis figures (Figs. 4.13-4.15, 5.10-5.11).
+# Tables 4.3/4.4/4.5 (smooth rigid wheel), 5.2 and 5.3 (16 x 10 mm grousers): RMS values are
+# mean-adjusted RMS over the time spans of the thesis figures (Figs. 4.13-4.15, 5.10-5.12); Table 5.3 was released on 2026-12-15.
 #   experimental : "RMS Experimental" column (measured on the single-wheel testbed)
 #   model        : "RMS Proposed Model" column (the thesis' simulation)
 #   delta_printed: the printed "|Delta| Difference" column.  ERRATA 6: in Table 5.2 the
@@ -97,6 +97,26 @@ rms_tables:
       sinkage_mm:     [0.104, 0.137, 0.336]
       drawbar_pull_N: [0.104, 0.133, 0.029]   # ERRATA 6: copy of the sinkage column, wrong
       normal_force_N: [2.898, 2.455, 3.447]
+  "5.3":
+    title: RMS Data for 48N Normal Load
+    wheel: grouser 16 x 10 mm
+    preset: config/grouser_16x10.yaml
+    normal_load_N: 48.0
+    tuned_slip: null      # not a tuning case: k'g, k'a held from the 66 N case (Section 5.4)
+    slips: [0.25, 0.35, 0.50, 0.75]
+    eta: [1.15, 1.15, 1.15, 1.15]
+    experimental:
+      sinkage_mm:     [0.632, 0.428, 0.220, 0.203]
+      drawbar_pull_N: [2.344, 2.130, 1.578, 2.583]
+      normal_force_N: [5.353, 4.746, 4.326, 4.645]
+    model:
+      sinkage_mm:     [0.506, 0.503, 0.500, 0.489]
+      drawbar_pull_N: [1.228, 1.497, 1.838, 2.222]
+      normal_force_N: [6.355, 6.310, 6.336, 6.232]
+    delta_printed:
+      sinkage_mm:     [0.126, 0.075, 0.279, 0.286]
+      drawbar_pull_N: [1.117, 0.633, 0.260, 0.361]
+      normal_force_N: [1.002, 1.564, 2.010, 1.587]
 
 # Table 2.1: drawbar pull [N] versus slip ratio from Bauer et al. [BLB05] (published data the
 # thesis compares its testbed with; wheel details beyond the grouser count not published).
