@@ -254,40 +254,46 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
             out.append(f)
 
     ww = data.wheel_speed
-    x3 = False
+    # the declared term's own harmonics are model-form residuals (diagnose): no candidate,
+    # but a 3rd harmonic of a smooth wheel's declared ripple still hints at guide friction
+    x3 = any(p.harmonic == 3 and p.base in ("ripple_thesis", "ripple_speed")
+             for p in diag.model_form)
     for p in diag.peaks:
-        ev_txt = (f"residual peak in {p.channel} at {p.frequency_rad_s:.3g} rad/s, "
-                  f"{p.ratio:.0f}x the noise floor")
+        ev_txt = (f"residual peak in {p.channel} at {p.frequency_rad_s:.4g} "
+                  f"+- {p.frequency_sigma_rad_s:.2g} rad/s, {p.ratio:.0f}x the noise floor")
         if not p.matches:
             lam = 2 * math.pi * data.carriage_speed / p.frequency_rad_s
             add(PressureFamily("periodic_disturbance", p.frequency_rad_s, "time",
                                omega=p.frequency_rad_s,
-                               evidence=ev_txt + f"; no run frequency matches (as a terrain "
-                               f"feature at carriage speed: wavelength {lam * 1e3:.3g} mm)"))
+                               evidence=ev_txt + f"; not a multiple of any run frequency (as a "
+                               f"terrain feature at carriage speed: wavelength {lam * 1e3:.3g} mm)"))
             continue
         lab, f = p.matches[0]
-        ev_txt += f", matches {lab} ({f:.3g} rad/s)"
-        if lab.startswith("wheel rotation"):
-            k = 1 if lab == "wheel rotation" else int(lab.split("x")[-1])
+        ev_txt += f", matches {lab} ({f:.4g} rad/s)"
+        k = p.harmonic
+        if p.base == "wheel":
             if k <= 2:
                 add(RunoutFamily(k, ww, ev_txt))
-            add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
-                               k * ww, "angle", multiple=k, evidence=ev_txt))
-        elif lab.startswith("grouser passing"):
-            h = int(lab.rsplit("x", 1)[-1]) if lab.startswith("grouser passing x") else 1
-            m = cfg.wheel.grouser_count * h
-            add(PressureFamily("thesis_oscillation" + (f"_x{h}" if h > 1 else ""), m * ww,
-                               "angle", multiple=m, evidence=ev_txt,
-                               law=(f"{h} x " if h > 1 else "") + "grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)"))
-        elif lab.startswith("smooth-wheel ripple, Eq. 4.22"):
+            if k <= 4:
+                add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
+                                   k * ww, "angle", multiple=k, evidence=ev_txt))
+        elif p.base == "grouser":
+            # the (undeclared) grouser oscillation; its harmonics belong to it (its shape)
+            if k <= 4:
+                m = cfg.wheel.grouser_count * k
+                fam = PressureFamily("thesis_oscillation" + (f"_x{k}" if k > 1 else ""), m * ww,
+                                     "angle", multiple=m, evidence=ev_txt,
+                                     law=(f"{k} x " if k > 1 else "") + "grouser passing omega = n_g omega_w (Eq. 5.2, ERRATA 1)")
+                if k > 1:
+                    fam.harmonic_of = "thesis_oscillation"
+                add(fam)
+        elif p.base == "ripple_thesis" and k == 1:
             add(PressureFamily("thesis_oscillation", f, "time", omega=f, evidence=ev_txt,
                                law="Eq. 4.22 omega = -36.9 i + 36.5"))
-        elif lab.startswith("smooth-wheel ripple, speed law"):
+        elif p.base == "ripple_speed" and k == 1:
             kappa = cfg.dynamic.ripple_wavenumber_rad_per_m
             add(PressureFamily("thesis_oscillation", f, "terrain", wavenumber=kappa,
                                evidence=ev_txt, law="speed law omega = kappa V (ERRATA 4)"))
-        elif lab.startswith("declared oscillation x3"):
-            x3 = True
     tz = diag.trend_t
     ch_t = max(CHANNELS, key=lambda c: abs(tz[c]))
     if abs(tz[ch_t]) > T_SIGNIFICANT:
@@ -312,7 +318,11 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
             f = StochasticFamily(data, ev.settle_s, sp, ev.split_s, ev_l)
             f.key = f"stochastic{sp}"
             add(f)
-    if cfg.dynamic.enabled and (diag.peaks or x3 or lowf[ch_l] > 4.0 or _friction_sig(diag)):
+    # the declared term's own lines point to friction on a smooth wheel (the thesis' ripple
+    # is a pure sine: friction clips it); a grouser term's shape has harmonics of its own
+    mf_hint = bool(diag.model_form) and not cfg.wheel.has_grousers
+    if cfg.dynamic.enabled and (diag.peaks or mf_hint or x3 or lowf[ch_l] > 4.0
+                                or _friction_sig(diag)):
         add(FrictionFamily(cfg.rig.normal_load_N, _friction_text(diag, x3)))
     return out
 

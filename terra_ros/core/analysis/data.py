@@ -140,14 +140,34 @@ class RunData:
                        rig=replace(cfg.rig, initial_sinkage_m=z0),
                        sensor=replace(cfg.sensor, enabled=False))
 
-    def effective_samples(self, n_samples: int) -> float:
-        """Independent samples among n consecutive ones: filtered white noise decorrelates
-        over ~1/(2 B) with B the filter's noise bandwidth (~1.11 f_c for 2nd-order
-        Butterworth)."""
-        if not self.filtered:
-            return float(n_samples)
-        fc = self.declared.sensor.filter_cutoff_Hz
-        return float(max(2.0, min(n_samples, n_samples * self.dt * 2.0 * 1.11 * fc)))
+
+
+def independent_fraction(x, smooth_bins: int = 25) -> float:
+    """Share of independent samples in a residual, n_eff / n, from its own spectrum.
+
+    The number of independent samples that a variance (an MSE) of a stationary series is
+    worth is n / sum_k rho_k^2 = n (sum_f S)^2 / (N_f sum_f S^2) over the N_f one-sided
+    frequency bins (white noise: 1; noise low-passed at bandwidth B: about 2 B dt).  S is the
+    residual's periodogram smoothed by a running median over ``smooth_bins`` bins (the noise
+    floor: narrow lines do not widen it).  Nothing declared is used, so an undeclared filter
+    shows up as what it is: fewer independent samples (issue 12).
+    """
+    from scipy import ndimage
+
+    x = np.asarray(x, float)
+    n = len(x)
+    if n < 16:
+        return 1.0
+    t = np.arange(n, dtype=float)
+    A = np.column_stack([np.ones(n), t - t.mean()])
+    c, *_ = np.linalg.lstsq(A, x, rcond=None)
+    xd = (x - A @ c) * np.hanning(n)
+    P = np.abs(np.fft.rfft(xd)) ** 2
+    floor = ndimage.median_filter(P[1:], size=max(3, int(smooth_bins)), mode="nearest")
+    s1, s2 = float(np.sum(floor)), float(np.sum(floor ** 2))
+    if s1 <= 0 or s2 <= 0:
+        return 1.0
+    return float(min(1.0, max(2.0 / n, s1 * s1 / (len(floor) * s2))))
 
 
 def _decimation(text: str, cfg: TestbedConfig) -> int:

@@ -5,6 +5,15 @@ The diagnosis only *points* to candidate effects; whether one is kept is decided
 data (:mod:`terra_ros.core.analysis.select`).  It looks at the whole usable run (after the
 settling time) so that slow periodic effects such as wheel runout (one cycle per 6.9 s at
 omega_w = 0.91 rad/s) can be resolved at all.
+
+Lines: every spectral peak's frequency is refined by a local least-squares sine fit and
+given with its 1-sigma uncertainty; a line at an integer multiple of a frequency the run
+offers (grouser passing n_g omega_w, the smooth-wheel ripple, the wheel rotation omega_w) is
+named a harmonic of it.  A line at a multiple of the *declared* oscillation is a model-form
+residual of the declared term (its shape or amplitude is not the data's), listed apart and
+never counted as an undeclared effect (issue 12).  Statistics count effective samples from
+the residual's own spectrum (:func:`.data.independent_fraction`), never from a declared
+filter.
 """
 from __future__ import annotations
 
@@ -16,7 +25,7 @@ from scipy import ndimage
 
 from .. import model as tm
 from ..samples import CHANNELS
-from .data import RunData
+from .data import RunData, independent_fraction
 
 #: a periodogram ordinate of filtered noise is floor * Exp(1): P(ratio > x) = e^-x
 PEAK_RATIO = 16.0
@@ -27,14 +36,21 @@ T_SIGNIFICANT = 6.0
 @dataclass
 class Peak:
     channel: str
-    frequency_rad_s: float
+    frequency_rad_s: float         # refined (local least-squares sine fit)
     ratio: float                   # PSD / noise floor
     amplitude: float               # sinusoid amplitude in channel units
     matches: list = field(default_factory=list)   # [(label, law frequency rad/s)]
+    frequency_sigma_rad_s: float = 0.0            # 1 sigma of the refined frequency
+    base: str | None = None        # "grouser", "ripple_thesis", "ripple_speed", "wheel"
+    harmonic: int = 0              # k: the line sits at k x the base frequency
+    model_form: bool = False       # a harmonic of the declared oscillation term
 
     def as_dict(self):
         return {"channel": self.channel, "frequency_rad_s": self.frequency_rad_s,
+                "frequency_sigma_rad_s": self.frequency_sigma_rad_s,
                 "ratio_to_floor": self.ratio, "amplitude": self.amplitude,
+                "harmonic_of": self.base, "harmonic": self.harmonic,
+                "model_form_residual": self.model_form,
                 "matches": [{"law": lab, "frequency_rad_s": f} for lab, f in self.matches]}
 
 
@@ -51,6 +67,8 @@ class Diagnosis:
     run_frequencies: list          # [(label, rad/s)]
     spectra: dict                  # channel -> (omega, psd, floor) for plots
     notes: list
+    model_form: list = field(default_factory=list)    # Peaks at multiples of the declared term
+    independence: dict = field(default_factory=dict)  # channel -> n_eff / n of the residual
 
     def as_dict(self):
         return {"peaks": [p.as_dict() for p in self.peaks],
@@ -59,6 +77,8 @@ class Diagnosis:
                 "lowfreq_excess": self.lowfreq_excess, "friction": self.friction,
                 "state_dependence": self.state,
                 "run_frequencies": [{"law": a, "frequency_rad_s": b} for a, b in self.run_frequencies],
+                "model_form_residuals": [p.as_dict() for p in self.model_form],
+                "independent_fraction": self.independence,
                 "notes": self.notes}
 
     @property
@@ -68,25 +88,106 @@ class Diagnosis:
                     or any(v > 4.0 for v in self.lowfreq_excess.values()))
 
 
-def run_frequencies(data: RunData) -> list:
-    """The frequencies a run offers [rad/s]: wheel rotation and harmonics, grouser passing
-    (Eq. 5.2 with ERRATA 1), the smooth-wheel ripple (Eq. 4.22 and the speed law, ERRATA 4)
-    and, when declared, the model's oscillation and its odd harmonics."""
+def base_frequencies(data: RunData) -> list:
+    """[(key, label, rad/s)] the run offers, most specific first: grouser passing n_g omega_w
+    (Eq. 5.2 with ERRATA 1), the smooth-wheel ripple (Eq. 4.22 and the speed law, ERRATA 4),
+    the wheel rotation omega_w."""
     cfg = data.declared
     ww, slip = data.wheel_speed, data.slip
-    out = [(f"wheel rotation x{k}" if k > 1 else "wheel rotation", k * ww) for k in (1, 2, 3, 4)]
+    out = []
     if cfg.wheel.has_grousers:
         ng = cfg.wheel.grouser_count
-        out.append((f"grouser passing n_g*omega_w (n_g={ng})", ng * ww))
-        out += [(f"grouser passing x{k}", k * ng * ww) for k in (2, 3)]
+        out.append(("grouser", f"grouser passing n_g*omega_w (n_g={ng})", ng * ww))
     else:
-        out.append(("smooth-wheel ripple, Eq. 4.22 (-36.9 i + 36.5)", float(-36.9 * slip + 36.5)))
+        out.append(("ripple_thesis", "smooth-wheel ripple, Eq. 4.22 (-36.9 i + 36.5)",
+                    float(-36.9 * slip + 36.5)))
         kappa = cfg.dynamic.ripple_wavenumber_rad_per_m
-        out.append(("smooth-wheel ripple, speed law kappa*V", float(kappa * data.carriage_speed)))
-    if cfg.dynamic.enabled:
-        w = tm.oscillation_frequency(cfg.with_overrides(slip=min(max(slip, 0.0), 0.99)), None, ww)
-        out.append(("declared oscillation x3 (friction/clipping harmonic)", 3 * w))
+        out.append(("ripple_speed", "smooth-wheel ripple, speed law kappa*V",
+                    float(kappa * data.carriage_speed)))
+    out.append(("wheel", "wheel rotation", ww))
     return out
+
+
+def declared_base(data: RunData) -> str | None:
+    """The base frequency of the declared oscillation term (None: not declared)."""
+    cfg = data.declared
+    if not cfg.dynamic.enabled:
+        return None
+    if cfg.wheel.has_grousers:
+        return "grouser" if cfg.dynamic.kg_prime > 0 or cfg.dynamic.ka_prime > 0 else None
+    return "ripple_thesis" if cfg.dynamic.frequency_law == "thesis" else "ripple_speed"
+
+
+def harmonic_label(key: str, label: str, k: int) -> str:
+    if k == 1:
+        return label
+    short = {"grouser": "grouser passing", "wheel": "wheel rotation"}.get(key, label)
+    return f"{short} x{k}"
+
+
+def name_line(f: float, sigma_f: float, resol: float, bases: list) -> tuple | None:
+    """(key, k, label, k x base) when f is an integer multiple k >= 1 of a base frequency.
+
+    Tolerance: max(3 sigma_f, 1.5 resolution, 3 % of the base), the fundamental's tolerance of
+    before; a multiple k > 4 is named only when that tolerance is below a quarter of the base
+    (the comb of harmonics is resolved), so that a dense comb (omega_w = 0.91 rad/s) does not
+    claim every line."""
+    for key, label, F in bases:
+        if F <= 0:
+            continue
+        k = int(round(f / F))
+        if k < 1:
+            continue
+        tol = max(3.0 * sigma_f, 1.5 * resol, 0.03 * F)
+        if abs(f - k * F) > tol:
+            continue
+        if k > 4 and tol >= 0.25 * F:
+            continue
+        return key, k, harmonic_label(key, label, k), k * F
+    return None
+
+
+def run_frequencies(data: RunData) -> list:
+    """The frequencies a run offers [rad/s] and their first harmonics (for the report); any
+    integer multiple is matched by :func:`name_line`."""
+    out = []
+    for key, label, F in base_frequencies(data):
+        ks = (1, 2, 3, 4) if key != "grouser" else (1, 2, 3, 4, 5, 6)
+        out += [(harmonic_label(key, label, k), k * F) for k in ks]
+    return out
+
+
+def refine_line(t, x, om0, resol, n_eff_per_sample=1.0):
+    """Frequency of the line near om0 by a local least-squares sine fit (golden search over
+    +-resolution), with its 1-sigma uncertainty from the Cramer-Rao form
+    sigma_w = sqrt(12) s / (a T sqrt(n_eff)) (s: residual std after the fit, a: amplitude)."""
+    def cost(om):
+        A = np.column_stack([np.sin(om * t), np.cos(om * t), np.ones_like(t)])
+        c, *_ = np.linalg.lstsq(A, x, rcond=None)
+        r = x - A @ c
+        return float(r @ r), math.hypot(c[0], c[1])
+
+    lo, hi = om0 - resol, om0 + resol
+    g = (math.sqrt(5) - 1) / 2
+    a_, b_ = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = cost(a_)[0], cost(b_)[0]
+    for _ in range(18):
+        if fa < fb:
+            hi, b_, fb = b_, a_, fa
+            a_ = hi - g * (hi - lo)
+            fa = cost(a_)[0]
+        else:
+            lo, a_, fa = a_, b_, fb
+            b_ = lo + g * (hi - lo)
+            fb = cost(b_)[0]
+    om = 0.5 * (lo + hi)
+    rss, amp = cost(om)
+    n = len(t)
+    T = float(t[-1] - t[0]) or 1e-9
+    s = math.sqrt(rss / n)
+    neff = max(2.0, n * n_eff_per_sample)
+    sig = math.sqrt(12.0) * s / (max(amp, 1e-300) * T * math.sqrt(neff))
+    return float(om), float(sig), float(amp)
 
 
 def _periodogram(x, dt, pad=8):
@@ -112,20 +213,27 @@ def _sine_amp(t, x, om):
 
 
 def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dict | None = None,
-             velocity=None) -> Diagnosis:
+             velocity=None, independence: dict | None = None) -> Diagnosis:
+    """``independence``: n_eff/n per channel (default: from these residuals themselves)."""
     t = data.t_s[used] - data.t_s[0]
     dt = data.dt
     T = len(t) * dt
     res = {ch: residuals[ch][used] for ch in CHANNELS}
     freqs = run_frequencies(data)
+    bases = base_frequencies(data)
+    decl = declared_base(data)
     resol = 2 * np.pi / T
-    om_max = 2 * np.pi * (min(4 * data.declared.sensor.filter_cutoff_Hz, 0.45 / dt)
-                          if data.filtered else 0.45 / dt)
-    peaks, spectra, lowf = [], {}, {}
+    if independence is None:
+        independence = {ch: independent_fraction(res[ch]) for ch in CHANNELS}
+    # search band: up to where the residual's own noise floor has fallen 30 dB below its
+    # low-frequency level (an undeclared filter limits it just as a declared one), at most
+    # 0.45 of the sample rate
+    om_max = 2 * np.pi * 0.45 / dt
+    peaks, spectra, lowf, model_form = [], {}, {}, []
     trend_t, trend_slope, step_t, step_time = {}, {}, {}, {}
-    n_eff = data.effective_samples(len(t))
     for ch in CHANNELS:
         x = res[ch]
+        frac = independence[ch]
         xd, slope = _detrend(t, x)
         om, psd, pad = _periodogram(xd, dt)
         # noise floor: running median over +-12 independent bins (excludes narrow peaks)
@@ -133,7 +241,11 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
         floor = np.maximum(floor, 1e-30)
         spectra[ch] = (om, psd, floor)
         ratio = psd / floor
-        band = (om > 1.2 * resol) & (om < om_max)
+        ref = float(np.median(floor[(om > 1.2 * resol) & (om < 2 * np.pi * 2.0)])) if np.any(
+            (om > 1.2 * resol) & (om < 2 * np.pi * 2.0)) else float(floor[1])
+        above = np.nonzero((om > 2 * np.pi * 2.0) & (floor < 1e-3 * ref))[0]
+        om_top = min(om_max, float(om[above[0]]) if len(above) else om_max)
+        band = (om > 1.2 * resol) & (om < om_top)
         # local maxima above the threshold
         cand = np.where(band[1:-1] & (ratio[1:-1] > PEAK_RATIO) & (psd[1:-1] >= psd[:-2])
                         & (psd[1:-1] >= psd[2:]))[0] + 1
@@ -146,11 +258,16 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
                 continue
             taken.append(om[i])
             taken_psd.append(psd[i])
-            matches = [(lab, f) for lab, f in freqs
-                       if abs(om[i] - f) < max(1.5 * resol, 0.03 * f)]
-            matches.sort(key=lambda m: abs(om[i] - m[1]))
-            peaks.append(Peak(ch, float(om[i]), float(ratio[i]), _sine_amp(t, xd, om[i]), matches))
-            if len(taken) >= 4:
+            f_ref, f_sig, amp = refine_line(t, xd, float(om[i]), resol, frac)
+            named = name_line(f_ref, f_sig, resol, bases)
+            pk = Peak(ch, f_ref, float(ratio[i]), amp, [], f_sig)
+            if named is not None:
+                key, k, lab, f_law = named
+                pk.matches = [(lab, f_law)]
+                pk.base, pk.harmonic = key, k
+                pk.model_form = key == decl
+            (model_form if pk.model_form else peaks).append(pk)
+            if len(taken) >= 6:
                 break
         # low-frequency excess (outside peaks): PSD below 0.5 Hz vs the 1-3 Hz floor
         lo = (om > 1.2 * resol) & (om < 2 * np.pi * 0.5)
@@ -163,9 +280,9 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
             lowf[ch] = float(np.median(psd[lo]) / max(np.median(psd[mid]), 1e-30))
         else:
             lowf[ch] = 0.0
-        # trend: t statistic of the slope with effective samples
+        # trend: t statistic of the slope with the residual's own effective samples
         s = float(np.std(xd)) or 1e-30
-        se = s / math.sqrt(max(np.sum((t - t.mean()) ** 2) * n_eff / len(t), 1e-30))
+        se = s / math.sqrt(max(np.sum((t - t.mean()) ** 2) * frac, 1e-30))
         trend_t[ch] = float(slope / se)
         trend_slope[ch] = float(slope)
         # best single step (mean change) on the raw residual
@@ -177,8 +294,8 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
         j = int(np.argmax(stat)) + lo_i
         before, after = x[:j + 1], x[j + 1:]
         pooled = math.sqrt((np.var(before) * len(before) + np.var(after) * len(after)) / len(x)) or 1e-30
-        ne_b = data.effective_samples(len(before))
-        ne_a = data.effective_samples(len(after))
+        ne_b = max(2.0, len(before) * frac)
+        ne_a = max(2.0, len(after) * frac)
         step_t[ch] = float((after.mean() - before.mean()) / (pooled * math.sqrt(1 / ne_b + 1 / ne_a)))
         step_time[ch] = float(t[j])
     # state dependence: residual vs sinkage, vs wheel angle (sin, cos), vs rig velocity sign
@@ -202,5 +319,10 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
                             "corr_with_velocity_sign": float(np.corrcoef(x, sgn)[0, 1])
                             if np.std(sgn) > 0 else 0.0}
     notes = []
+    if model_form:
+        notes.append("lines at multiples of the declared oscillation (model-form residual of "
+                     "the declared term, not an undeclared effect): " + ", ".join(
+                         f"{p.channel} {p.matches[0][0]} at {p.frequency_rad_s:.4g} "
+                         f"+- {p.frequency_sigma_rad_s:.2g} rad/s" for p in model_form))
     return Diagnosis(peaks, trend_t, trend_slope, step_t, step_time, lowf, friction, state,
-                     freqs, spectra, notes)
+                     freqs, spectra, notes, model_form, dict(independence))

@@ -8,9 +8,12 @@ prediction is one run of :class:`~terra_ros.core.testbed.VirtualTestbed` (noise-
 through the declared data filter (Eq. 2.4), so residuals compare like with like.
 
 Fits are Gauss-Newton steps with finite-difference columns from whole simulations
-(a 20 s run takes ~0.1-0.3 s), weighted per channel and with the data rows counted as the
-*effective* number of independent samples (the 5 Hz filter correlates neighbouring samples),
-so the soil prior's weak regularisation and the information criterion see honest counts.
+(a 20 s run takes ~0.1-0.3 s).  Each channel's rows are weighted by its noise level and
+counted as its *effective* number of independent samples, both taken from the declared
+model's own residual (its RMS and :func:`.data.independent_fraction` of its spectrum),
+never from a declared filter: an undeclared filter cannot inflate the evidence.  The soil
+is regularised by the declared ``soil_prior`` with the estimator's prior widths (MAP), and
+the phi-K ridge is reported as such (:func:`soil_posterior`).
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import numpy as np
 from .. import model as tm
 from ..samples import CHANNELS
 from ..testbed import SimulationError, VirtualTestbed, static_sinkage
-from .data import RunData, apply_filter
+from .data import RunData, apply_filter, independent_fraction
 
 
 class Family:
@@ -72,7 +75,10 @@ class BaseFamily(Family):
         s, c = declared.soil, declared.contact
         th = [math.log(max(s.kphi_prime, 1e-3)), s.phi_deg, math.log(s.K_m), c.eta]
         st = [0.03, 0.5, 0.05, 0.02]
-        sg = [0.7, 6.0, 0.7, 0.4]
+        # the estimator's prior widths around the declared soil_prior (one prior, two users)
+        from ..estimator import EstimatorParams
+        ep = EstimatorParams()
+        sg = [ep.kphi_prior_rel_std, ep.phi_prior_std_deg, ep.K_prior_rel_std, 0.4]
         if dynamic:
             th += [1.0, 0.0]
             st += [0.1, 0.1]
@@ -151,13 +157,38 @@ class Evaluator:
         self.test = usable & (t >= self.split_s)
         self.t_rel = t
         self.meas = data.channels
+        # until the declared model has been fitted: the measured channels' own spread and
+        # spectra; then :meth:`set_noise_from` takes both from the residual
         self.sigma = {ch: max(float(np.std(data.channels[ch][usable])), 1e-12) for ch in CHANNELS}
-        self.n_eff_train = data.effective_samples(int(self.train.sum()))
-        self.n_eff_test = data.effective_samples(int(self.test.sum()))
+        self.independence = {ch: independent_fraction(data.channels[ch][usable]) for ch in CHANNELS}
         self.progress = progress or (lambda msg: None)
         self.n_sims = 0
         self._count_lock = threading.Lock()
         self._pool = None
+
+    def set_noise_from(self, pred) -> None:
+        """Noise level and effective-sample share per channel from the residual of ``pred``
+        on the usable part (held fixed afterwards, so every candidate is scored alike)."""
+        res = self.residuals(pred)
+        for ch in CHANNELS:
+            r = res[ch][self.used]
+            self.sigma[ch] = max(float(np.sqrt(np.mean(r * r))), 1e-12)
+            self.independence[ch] = independent_fraction(r)
+
+    def n_eff(self, mask, ch: str | None = None) -> float:
+        """Effective independent samples of ``mask`` (one channel, or the channels' mean)."""
+        n = int(np.sum(mask))
+        if ch is not None:
+            return max(2.0, n * self.independence[ch])
+        return max(2.0, n * float(np.mean([self.independence[c] for c in CHANNELS])))
+
+    @property
+    def n_eff_train(self) -> float:
+        return self.n_eff(self.train)
+
+    @property
+    def n_eff_test(self) -> float:
+        return self.n_eff(self.test)
 
     # -- predictions ---------------------------------------------------------------------------
     def predict(self, families, thetas) -> dict | None:
@@ -203,21 +234,26 @@ class Evaluator:
                 for ch in CHANNELS}
 
     def criterion(self, pred, mask, k: int) -> float:
-        """BIC-type score on ``mask``: sum_ch n_eff ln(MSE_ch) + k ln(n_eff) (lower is better)."""
-        n_eff = self.data.effective_samples(int(mask.sum()))
+        """BIC-type score on ``mask``: sum_ch n_eff_ch ln(MSE_ch) + k ln(n_eff) (lower is
+        better); n_eff_ch from each channel's own residual spectrum (:meth:`n_eff`)."""
         s = 0.0
         for ch in CHANNELS:
             mse = float(np.mean((self.meas[ch][mask] - pred[ch][mask]) ** 2))
-            s += n_eff * math.log(max(mse, 1e-300))
-        return s + k * math.log(n_eff)
+            s += self.n_eff(mask, ch) * math.log(max(mse, 1e-300))
+        return s + k * math.log(self.n_eff(mask))
 
     def weighted_cost(self, pred, mask) -> float:
         return sum(float(np.mean((self.meas[ch][mask] - pred[ch][mask]) ** 2)) / self.sigma[ch] ** 2
                    for ch in CHANNELS)
 
     # -- linear algebra helpers --------------------------------------------------------------------
-    def stack(self, arrays: dict, mask) -> np.ndarray:
-        return np.concatenate([arrays[ch][mask] / self.sigma[ch] for ch in CHANNELS])
+    def stack(self, arrays: dict, mask, counted: bool = False) -> np.ndarray:
+        """Channels on ``mask`` over their noise level; ``counted``: also times
+        sqrt(n_eff/n), so that the rows weigh what their independent samples are worth."""
+        if not counted:
+            return np.concatenate([arrays[ch][mask] / self.sigma[ch] for ch in CHANNELS])
+        return np.concatenate([arrays[ch][mask] * math.sqrt(self.independence[ch]) / self.sigma[ch]
+                               for ch in CHANNELS])
 
     def columns(self, families, thetas, pred, which: list[int]) -> list[dict]:
         """Finite-difference columns d pred / d theta for the families with index in which."""
@@ -255,11 +291,9 @@ class Evaluator:
 
     def solve(self, families, thetas, pred, cols, free: list[int], mask, lam=1e-6):
         """One (damped) Gauss-Newton step for the parameters of families ``free``."""
-        r = self.stack(self.residuals(pred), mask)
-        J = np.column_stack([self.stack(c, mask) for c in cols]) if cols else np.zeros((len(r), 0))
-        n_rows = int(mask.sum())
-        w = math.sqrt(self.data.effective_samples(n_rows) / n_rows)
-        r, J = r * w, J * w
+        r = self.stack(self.residuals(pred), mask, counted=True)
+        J = (np.column_stack([self.stack(c, mask, counted=True) for c in cols]) if cols
+             else np.zeros((len(r), 0)))
         rows_J, rows_r = [J], [r]
         # priors (the soil_prior is a starting guess: weak Gaussian rows)
         p0 = 0
@@ -370,4 +404,49 @@ def fit_declared(ev: Evaluator) -> tuple[BaseFamily, np.ndarray, dict]:
             raise ValueError("the declared model does not simulate at the measured operating point")
     ev.progress("fitting the declared model (Gauss-Newton on the time series)")
     thetas, pred = ev.gauss_newton([base], [th], [0], ev.train, iters=3, pred=pred)
+    # MAP with honest weights: noise level and effective samples from this residual, then
+    # two more steps (the prior now weighs against what the data are really worth)
+    ev.set_noise_from(pred)
+    thetas, pred = ev.gauss_newton([base], thetas, [0], ev.train, iters=2, pred=pred)
+    ev.set_noise_from(pred)
     return base, thetas[0], pred
+
+
+def soil_posterior(ev: Evaluator, base: BaseFamily, theta, pred) -> dict:
+    """Posterior of the soil constants at the MAP (linearised): stds and the phi-K ridge.
+
+    Covariance (J^T J + P)^-1 of (ln k'phi, phi, ln K, eta) from the train rows (weighted as
+    in the fit) and the prior rows.  phi and K trade off along a ridge when only one slip is
+    seen: their correlation is reported with the direction of the ridge and the combination
+    the data do determine, instead of two confident numbers."""
+    cols = ev.columns([base], [theta], pred, [0])[:4]
+    J = np.column_stack([ev.stack(c, ev.train, counted=True) for c in cols])
+    P = np.diag(1.0 / np.asarray(base.prior_sigma[:4], float) ** 2)
+    try:
+        cov = np.linalg.inv(J.T @ J + P)
+    except np.linalg.LinAlgError:
+        return {}
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    rho = float(cov[1, 2] / (sd[1] * sd[2])) if sd[1] > 0 and sd[2] > 0 else 0.0
+    sub = cov[1:3, 1:3] / np.outer(base.prior_sigma[1:3], base.prior_sigma[1:3])
+    w, v = np.linalg.eigh(sub)                 # in prior units: phi/sigma_phi, lnK/sigma_lnK
+    det = v[:, 0] / np.asarray(base.prior_sigma[1:3])   # best-determined combination
+    det = det / det[0] if abs(det[0]) > 1e-12 else det
+    ridge = v[:, 1] * np.asarray(base.prior_sigma[1:3])  # direction of the ridge
+    slope = float(ridge[1] / ridge[0]) if abs(ridge[0]) > 1e-12 else float("inf")
+    t = base.clip(theta)
+    held = sd[:3] / np.asarray(base.prior_sigma[:3])
+    comb_val = float(t[1] + det[1] * t[2])
+    comb_sd = float(math.sqrt(max(np.array([1.0, det[1]]) @ cov[1:3, 1:3] @ np.array([1.0, det[1]]), 0.0)))
+    return {
+        "kphi_prime_rel_std": float(sd[0]), "phi_deg_std": float(sd[1]),
+        "K_rel_std": float(sd[2]), "eta_std": float(sd[3]),
+        "posterior_over_prior_std": {"kphi_prime": float(held[0]), "phi_deg": float(held[1]),
+                                     "K_m": float(held[2])},
+        "phi_K_correlation": rho,
+        "phi_K_ridge": bool(abs(rho) > 0.8),
+        "ridge_direction": f"+1 deg of phi goes with K x {math.exp(slope):.3g}" if math.isfinite(slope)
+                           else "K alone",
+        "determined_combination": f"phi_deg {'+' if det[1] >= 0 else '-'} {abs(det[1]):.3g} ln(K/m) "
+                                  f"= {comb_val:.4g} +- {comb_sd:.2g}",
+    }

@@ -123,19 +123,44 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
     L += [f"Declared model: {'thesis dynamic model' if dm['dynamic'] else 'classic model (no oscillation term)'}, "
           f"{dm['wheel']} wheel. Train {j['split']['train_s'][0]:.1f}-{j['split']['train_s'][1]:.2f} s, "
           f"held-out {j['split']['held_out_s'][0]:.2f}-{j['split']['held_out_s'][1]:.2f} s "
-          f"(~{j['split']['n_eff_held_out']:.0f} effective samples per channel).", ""]
+          f"(~{j['split']['n_eff_held_out']:.0f} effective samples per channel, from the residuals' "
+          "own spectra).", ""]
     fit = dm["fitted"]
-    L += ["Fitted soil constants (declared model, train part): " + ", ".join(
-        f"{k} = {v:.4g}" for k, v in fit.items()), ""]
+    L += ["Fitted soil constants (declared model, train part, MAP with the declared soil_prior): "
+          + ", ".join(f"{k} = {v:.4g}" for k, v in fit.items()), ""]
+    post = dm.get("soil_posterior") or {}
+    if post:
+        ridge = ("**phi and K lie on a ridge** (correlation {:+.2f}; {}): they are not "
+                 "separately determined here; the data determine {}.".format(
+                     post["phi_K_correlation"], post["ridge_direction"], post["determined_combination"])
+                 if post["phi_K_ridge"] else
+                 "phi and K are separately determined (correlation {:+.2f}).".format(post["phi_K_correlation"]))
+        L += [f"Posterior stds: k'phi {post['kphi_prime_rel_std']:.1%}, phi {post['phi_deg_std']:.2g} deg, "
+              f"K {post['K_rel_std']:.1%} (posterior/prior: k'phi "
+              f"{post['posterior_over_prior_std']['kphi_prime']:.2f}, phi "
+              f"{post['posterior_over_prior_std']['phi_deg']:.2f}, K "
+              f"{post['posterior_over_prior_std']['K_m']:.2f}). " + ridge, ""]
     L += [f"**Conclusion: {j['conclusion']}.**", ""]
     if j["effects"]:
         L += ["| effect | kind | frequency [rad/s] | parameters | held-out criterion change | evidence |",
               "|---|---|---|---|---|---|"]
         for e in j["effects"]:
             fr = "" if e["frequency_rad_s"] is None else f"{e['frequency_rad_s']:.4g}"
+            if e.get("harmonics"):
+                fr += " (+ harmonics " + ", ".join(f"{h['frequency_rad_s']:.4g}" for h in e["harmonics"]) + ")"
             par = ", ".join(f"{k} = {v:.4g}" if isinstance(v, (int, float)) else f"{k} = {v}"
                             for k, v in e["parameters"].items())
             L.append(f"| {e['name']} | {e['kind']} | {fr} | {par} | {e['delta_criterion']:.1f} | {e['evidence']} |")
+        L.append("")
+    mf = j.get("model_form_residuals") or []
+    if mf:
+        L += ["Model-form residuals of the declared oscillation term (its shape is not the "
+              "data's; not counted as undeclared effects):", "",
+              "| channel | line [rad/s] | harmonic | amplitude |", "|---|---|---|---|"]
+        for p in mf:
+            lab = p["matches"][0]["law"] if p["matches"] else ""
+            L.append(f"| {p['channel']} | {p['frequency_rad_s']:.4g} +- {p['frequency_sigma_rad_s']:.2g} "
+                     f"| {lab} | {_fmt(p['amplitude'], p['channel'])} |")
         L.append("")
     L += ["| channel | held-out RMS before | after | ratio |", "|---|---|---|---|"]
     for ch in CHANNELS:
@@ -148,8 +173,8 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
         L += ["| channel | peak [rad/s] | x noise floor | amplitude | matches |", "|---|---|---|---|---|"]
         for p in d["peaks"]:
             m = "; ".join(f"{x['law']} ({x['frequency_rad_s']:.4g})" for x in p["matches"]) or "none"
-            L.append(f"| {p['channel']} | {p['frequency_rad_s']:.4g} | {p['ratio_to_floor']:.0f} | "
-                     f"{_fmt(p['amplitude'], p['channel'])} | {m} |")
+            L.append(f"| {p['channel']} | {p['frequency_rad_s']:.4g} +- {p.get('frequency_sigma_rad_s', 0):.2g} "
+                     f"| {p['ratio_to_floor']:.0f} | {_fmt(p['amplitude'], p['channel'])} | {m} |")
         L.append("")
     else:
         L += ["No spectral peak above the noise floor.", ""]

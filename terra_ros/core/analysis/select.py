@@ -6,8 +6,9 @@
 3. Greedy forward selection: each candidate is fitted on the train part jointly with the
    declared model's soil constants (a linearised Gauss-Newton step from "effect off"), then
    scored on the held-out part with a BIC-type criterion
-   H = sum_ch n_eff ln(MSE_ch) + k ln(n_eff)
-   (n_eff: effective independent samples of the filtered data).  The best candidate is kept
+   H = sum_ch n_eff_ch ln(MSE_ch) + k ln(n_eff)
+   (n_eff_ch: effective independent samples of each channel, from the declared model's own
+   residual spectrum, never from a declared filter).  The best candidate is kept
    when it lowers H by more than ``DELTA_H``; it is then refitted with whole simulations and
    the held-out gain is confirmed on that exact prediction, which must also cut some
    channel's held-out RMS by at least ``MIN_GAIN``.  Up to ``max_effects`` rounds.
@@ -22,7 +23,7 @@ from ..samples import CHANNELS
 from .catalogue import build_candidates
 from .data import RunData
 from .diagnose import diagnose
-from .fitting import Evaluator, fit_declared
+from .fitting import Evaluator, fit_declared, soil_posterior
 
 #: decrease of the held-out criterion needed to keep an effect (-2 ln Bayes factor > 10)
 DELTA_H = 10.0
@@ -153,7 +154,7 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             dyn_part = {ch: pred0[ch] - p_static[ch] for ch in CHANNELS}
             velocity = np.gradient(pred0["sinkage_m"], data.dt)
     say("diagnosing the residuals (spectra, trends, steps, state dependence)")
-    diag0 = diagnose(data, ev.residuals(pred0), ev.used, dyn_part, velocity)
+    diag0 = diagnose(data, ev.residuals(pred0), ev.used, dyn_part, velocity, ev.independence)
     cands = build_candidates(data, diag0, ev)
     say(f"candidates the diagnosis points to: {', '.join(c.name for c in cands) or 'none'}")
     chosen, screened = [], []
@@ -220,12 +221,21 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         say(f"  kept {cand.name}: held-out criterion {H_full - H0:+.1f} vs the declared model")
     rms_before = ev.rms(pred0, ev.test)
     rms_after = ev.rms(pred, ev.test)
-    diag1 = diagnose(data, ev.residuals(pred), ev.used) if chosen else diag0
+    diag1 = diagnose(data, ev.residuals(pred), ev.used, independence=ev.independence) if chosen else diag0
     effects = []
     for c, th in zip(fams[1:], thetas[1:]):
         d = c.describe(th, data)
         d["delta_criterion"] = next(x["delta_H"] for x in chosen if x["family"] is c)
         effects.append(d)
+    # a harmonic of a kept oscillation is part of that oscillation's shape, not an effect
+    top = {e["name"]: e for e in effects}
+    for c, e in zip(fams[1:], list(effects)):
+        parent = getattr(c, "harmonic_of", None)
+        if parent in top:
+            top[parent].setdefault("harmonics", []).append(e)
+            effects.remove(e)
+    say("soil posterior at the fit (phi-K ridge)")
+    posterior = soil_posterior(ev, base, th_base, pred0)
     return {
         "source": data.source,
         "effects": effects,
@@ -238,9 +248,13 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
                                                              data.declared.wheel.grouser_height_m * 1e3)
                                      if data.declared.wheel.has_grousers else "smooth"),
                            "fitted": base.soil_summary(th_base),
-                           "fitted_with_effects": base.soil_summary(thetas[0])},
+                           "fitted_with_effects": base.soil_summary(thetas[0]),
+                           "soil_posterior": posterior},
+        "model_form_residuals": [p.as_dict() for p in diag1.model_form],
         "split": {"train_s": [settle_s, ev.split_s], "held_out_s": [ev.split_s, float(ev.t_rel[-1])],
-                  "n_eff_held_out": ev.n_eff_test},
+                  "n_eff_held_out": ev.n_eff_test,
+                  "n_eff_held_out_per_channel": {ch: ev.n_eff(ev.test, ch) for ch in CHANNELS},
+                  "independent_fraction": dict(ev.independence)},
         "criterion": {"H_declared": H0, "H_final": H_cur, "threshold": DELTA_H},
         "screened": screened,
         "diagnosis_before": diag0.as_dict(),
