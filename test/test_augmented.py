@@ -45,6 +45,19 @@ def test_field_is_deterministic_gaussian_correlated_and_unit_rms():
     assert abs(r3) < 0.05
 
 
+def test_fluctuation_scales_with_the_wheels_own_density_term():
+    """Grouser wheel (k'a = 0.03, Table 5.1): rms = kappa gamma l_c k'a / 2.0, i.e. 1.5 % of
+    the smooth wheel's scale at the same l_c (issue 12)."""
+    cfg = load_config(REPO / "config/grouser_16x10.yaml").with_overrides(load_N=48, slip=0.35)
+    p = AugmentedParams(fluctuation_rms_over_gamma_lc=0.4, correlation_length_m=0.002,
+                        coulomb_friction_N=0.0, runout_m=0.0)
+    fl = next(e for e in augmented_effects(cfg, p) if isinstance(e, StressFluctuation))
+    z = static_sinkage(cfg)
+    r = cfg.wheel.radius_m
+    lc = (model.entry_angle(z, r) - model.exit_angle(z, r, cfg.contact.eta)) * r
+    assert math.isclose(fl.rms_Pa, 0.4 * cfg.soil.gamma_N_per_m3 * lc * 0.03 / 2.0, rel_tol=1e-9)
+
+
 def test_fluctuation_scale_is_kappa_gamma_lc_and_follows_the_rim():
     cfg = load_config(REPO / "config/smooth_wheel.yaml").with_overrides(load_N=48, slip=0.5, eta=0.5)
     p = AugmentedParams(fluctuation_rms_over_gamma_lc=0.2, correlation_length_m=0.005,

@@ -48,14 +48,14 @@ def test_cell_rms_matches_the_testbed_sensor_filter():
 
 def test_folds_never_score_what_they_fit():
     pts = P.operating_points()
-    for scheme, n in (("load", 3), ("table", 4)):
+    for scheme, n in (("load", 3), ("table", 5)):
         fs = P.folds(pts, scheme)
         assert len(fs) == n
         for _, train, held in fs:
             assert {p.key for p in train}.isdisjoint({p.key for p in held})
             assert len({p.load_N for p in held}) == 1
         if scheme == "load":
-            assert all(p.table != "5.2" for _, tr, he in fs for p in tr + he)
+            assert all(p.table not in ("5.2", "5.3") for _, tr, he in fs for p in tr + he)
 
 
 def test_fit_picks_the_lowest_training_score():
@@ -139,3 +139,33 @@ def test_cli_cell_and_bad_cell(capsys):
     assert main(["published", "--cell", "4.3", "0.3", "--no-cache"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no published operating point" in err[0]
+
+
+def test_nested_carrier_choice_never_sees_the_held_out_table():
+    """issue 15 item 7: the carrier is chosen by an inner leave-one-table-out on the training
+    tables; changing the held-out table's results cannot change the choice for that fold."""
+    pts = [p for p in P.operating_points() if p.table in ("4.3", "4.4", "4.5")]
+    pts = [p for p in pts if p.slip in (0.25, 0.5)]
+    cands = [AugmentedParams(fluctuation_rms_over_gamma_lc=k, coulomb_friction_N=0.0)
+             for k in (0.0, 0.3)]
+    rng = np.random.default_rng(3)
+    by = {}
+    for c in ("rim", "terrain"):
+        res = {}
+        for pt in pts:
+            for key in ["thesis"] + [P.params_key(x, c) for x in cands]:
+                res[(pt.key, key)] = {"rms": {ch: float(rng.uniform(0.5, 2.0)) * pt.meas(ch)
+                                              for ch in P.RMS_CHANNELS},
+                                      "mean": {ch: 1.0 for ch in P.ALL_CHANNELS}}
+        by[c] = res
+    rows = P.nested_carrier_cv(pts, by, {"rim": cands, "terrain": cands})
+    assert len(rows) == 3
+    # spoil the held-out table of fold 0 for the carrier it chose: the choice stays
+    for pt in rows[0]["held"]:
+        for key in list(by[rows[0]["carrier"]]):
+            if key[0] == pt.key:
+                by[rows[0]["carrier"]][key]["rms"] = {ch: 100.0 for ch in P.RMS_CHANNELS}
+    again = P.nested_carrier_cv(pts, by, {"rim": cands, "terrain": cands})
+    assert again[0]["carrier"] == rows[0]["carrier"]
+    assert again[0]["inner"] == rows[0]["inner"]
+    assert again[0]["after"] != rows[0]["after"]

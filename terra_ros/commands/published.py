@@ -16,7 +16,7 @@ import numpy as np
 from ..cli import CommandError
 from ..core import provenance
 from ..core import published as P
-from ..core.augmented import PARAMS_YAML, AugmentedParams, load_params
+from ..core.augmented import PARAMS_YAML, SMOOTH_KA_PRIME, AugmentedParams, load_params
 
 _UNIT = {"sinkage_m": (1e3, "mm"), "drawbar_pull_N": (1.0, "N"), "normal_force_N": (1.0, "N"),
          "torque_Nm": (1.0, "N m")}
@@ -156,6 +156,9 @@ def build_report(cache: P.SimCache, workers: int = 2, write_yaml: bool = False,
                                                    " (shear displacement)")] = (
             fixed_fc, coord, P.MEAN_TOL)
     alt["fluctuation carried by the rim (chosen), same F_c"] = (fixed_fc, "rim", P.MEAN_TOL)
+    # nested: the carrier chosen inside each training fold (issue 15 item 7); the carriers
+    # share the candidates with the chosen F_c (the coordinate runs exist for those)
+    nested = P.nested_carrier_cv(pts, merged, {c: fixed_fc for c in ("rim", "terrain", "slip")})
     alt_rows = []
     for name, (cset, coord, tol) in alt.items():
         r = merged[coord]
@@ -177,7 +180,8 @@ def build_report(cache: P.SimCache, workers: int = 2, write_yaml: bool = False,
 
     if write_yaml:
         write_params_yaml(best_all, s_all, P.score(pts, res, "thesis"), len(pts))
-    text = _render(pts, res, raw, best_all, s_all, cv, alt_rows, seed_scores, ro, means, cache.fp)
+    text = _render(pts, res, raw, best_all, s_all, cv, alt_rows, seed_scores, ro, means, cache.fp,
+                   nested)
     fig_dir = out.parent / "published"      # the report links published/*.png beside it
     fig_dir.mkdir(parents=True, exist_ok=True)
     _plots(pts, res, best_all, cv, fig_dir)
@@ -209,7 +213,7 @@ def write_params_yaml(p: AugmentedParams, s_after: float, s_before: float, n_poi
                       path: Path = PARAMS_YAML) -> None:
     text = f"""# Augmented model: the effects found in the thesis' published RMS measurements (issue 6).
 # Written by `scripts/published_loop.py --fit-yaml` (grid fit on all {n_points} published operating
-# points = {3 * n_points} RMS cells of Tables 4.3/4.4/4.5/5.2, 5 Hz-filtered RMS, window 10-20 s of a
+# points = {3 * n_points} RMS cells of Tables {"/".join(P.TABLES)}, 5 Hz-filtered RMS, window 10-20 s of a
 # 20 s run).  Mean |ln(model/measured)| over those cells: thesis {s_before:.3f}, augmented {s_after:.3f}.
 # Cross-validation and evidence: docs/published_loop.md.  Units are part of every entry.
 effects:
@@ -235,7 +239,25 @@ def _g(x, f=1.0, d=3):
     return f"{x * f:.{d}f}"
 
 
-def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp) -> str:
+def _loto_cells(cv_rows, res) -> list[str]:
+    """Per-cell |ln(model/measured)| of the leave-one-table-out folds (each held-out table
+    scored with the parameters fitted on the other tables)."""
+    out = ["| held-out table | cell | channel | measured | \\|ln(thesis/meas)\\| "
+           "| \\|ln(augmented/meas)\\| | better |", "|---|---|---|---|---|---|---|"]
+    for r in cv_rows:
+        pk = P.params_key(r["params"])
+        for pt in r["held"]:
+            for ch in P.RMS_CHANNELS:
+                f, _ = _UNIT[ch]
+                eb = abs(P.log_ratio(res[(pt.key, "thesis")]["rms"][ch], pt.meas(ch)))
+                ea = abs(P.log_ratio(res[(pt.key, pk)]["rms"][ch], pt.meas(ch)))
+                out.append(f"| {pt.table} | {pt.key} | {_LABEL[ch]} | {_g(pt.meas(ch), f)} | "
+                           f"{eb:.3f} | {ea:.3f} | {'yes' if ea < eb else ('same' if ea == eb else 'no')} |")
+    return out
+
+
+def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp,
+            nested=()) -> str:
     pk = P.params_key(best)
     smooth = [p for p in pts if p.table in P.SMOOTH_TABLES]
     L = []
@@ -269,8 +291,8 @@ def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp
     a("")
     for scheme, title in (("load", "Leave one load out (smooth wheel: fit on two loads, score "
                                    "the third)"),
-                          ("table", "Leave one table out (all four tables, the grouser table "
-                                    "included)")):
+                          ("table", "Leave one table out (all five tables, the grouser "
+                                    "tables included)")):
         a(f"### {title}")
         a("")
         a("Parameters fitted on the training tables only (grid minimum among the candidates "
@@ -291,6 +313,33 @@ def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp
         mb = np.mean([r["before"] for r in cv[scheme]])
         ma = np.mean([r["after"] for r in cv[scheme]])
         a(f"| mean over folds | | | {mb:.3f} | **{ma:.3f}** | | | | | |")
+        a("")
+    n_worse = sum(r["after"] > r["before"] for r in cv["table"])
+    a("### Leave one table out, per cell")
+    a("")
+    a("Each held-out table's cells with the parameters fitted on the other four tables; "
+      f"tables where the augmented mean is worse than the thesis model's: **{n_worse}** of "
+      f"{len(cv['table'])}.")
+    a("")
+    L.extend(_loto_cells(cv["table"], res))
+    a("")
+    if nested:
+        a("### Nested: the carrier chosen inside each training fold")
+        a("")
+        a("The fluctuation's carrier (rim, terrain or slip) is chosen by an inner "
+          "leave-one-table-out over the training tables only, refitted on them, and scored on "
+          "the held-out table (`published.nested_carrier_cv`). The carriers share the "
+          "candidates with the F_c of the full fit.")
+        a("")
+        a("| held-out | inner score rim / terrain / slip | carrier chosen | params | thesis "
+          "| nested augmented |")
+        a("|---|---|---|---|---|---|")
+        for r in nested:
+            inner = " / ".join(f"{r['inner'][c]:.3f}" for c in ("rim", "terrain", "slip"))
+            a(f"| {r['label']} | {inner} | {r['carrier']} | {_fmt_params(r['params'])} | "
+              f"{r['before']:.3f} | **{r['after']:.3f}** |")
+        a(f"| mean over folds | | | | {np.mean([r['before'] for r in nested]):.3f} | "
+          f"**{np.mean([r['after'] for r in nested]):.3f}** |")
         a("")
     a("Seed check (the fluctuation is one realisation per seed; the fit used seed 0): "
       + "; ".join(f"seed {s}: all cells {x:.3f}, smooth {y:.3f}" for s, x, y in seed_scores)
@@ -317,7 +366,11 @@ def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp
       f"change through the thesis' k'a = {ka:g} it would be dgamma/gamma = "
       f"{best.fluctuation_rms_over_gamma_lc / ka:.2f} RMS, more than the ~12 % between the void "
       f"ratios 0.65 and 0.85 the thesis quotes for loose sand (Section 4.3): one more reason to "
-      f"read it as a shear-zone process, not a property of the prepared bed |")
+      f"read it as a shear-zone process, not a property of the prepared bed. On a grouser wheel "
+      f"it is scaled by that wheel's own density coefficient, k'a/{SMOOTH_KA_PRIME:g} "
+      f"(0.03/{SMOOTH_KA_PRIME:g} on 16 x 10 mm, Table 5.1): the fluctuation is a density "
+      f"effect and the thesis tuned the grouser wheel's density term that much smaller "
+      f"(`augmented.density_scale`) |")
     a(f"| ell | {best.correlation_length_m * 1e3:g} | mm | yes | Gaussian correlation length "
       f"along the rim path; correlation time ell/(omega_w r) = "
       f"{best.correlation_length_m / v_rim * 1e3:.0f} ms |")
@@ -338,8 +391,8 @@ def _render(pts, res, raw, best, s_all, cv, alt_rows, seed_scores, ro, means, fp
       "other three tables, same mean constraint unless stated). The coordinate rows share the "
       "chosen F_c and refit kappa and ell.")
     a("")
-    a("| variant | best parameters | in-sample | leave-one-table-out mean | per fold (4.3, 4.4, "
-      "4.5, 5.2) | largest mean shift |")
+    a("| variant | best parameters | in-sample | leave-one-table-out mean | per fold ("
+      + ", ".join(P.TABLES) + ") | largest mean shift |")
     a("|---|---|---|---|---|---|")
     a(f"| thesis model | - | {P.score(pts, res, 'thesis'):.3f} | "
       f"{np.mean([P.score([p for p in pts if p.table == t], res, 'thesis') for t in P.TABLES]):.3f}"
@@ -578,7 +631,7 @@ def _plots(pts, res, best, cv, fig_dir: Path = FIG_DIR) -> None:
         for j, (xl, fx) in enumerate(xs.items()):
             ax = axes[i, j]
             for grp, mk in (("smooth", "o"), ("grouser", "s")):
-                sel = [p for p in pts if (p.table == "5.2") == (grp == "grouser")]
+                sel = [p for p in pts if (p.table not in P.SMOOTH_TABLES) == (grp == "grouser")]
                 x = [fx(p) for p in sel]
                 ax.scatter(x, [-P.log_ratio(res[(p.key, "thesis")]["rms"][ch], p.meas(ch))
                                for p in sel], marker=mk, facecolors="none", edgecolors="C3",

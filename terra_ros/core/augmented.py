@@ -12,8 +12,13 @@ Three pieces, all through the :mod:`terra_ros.core.effects` hook:
     A stationary random pressure ``dp(u)`` added to the normal stress like the thesis'
     ``A sin()`` term (Eq. 4.17), so the forces stay linear in it and its zero mean leaves the
     mean forces alone (ERRATA 9).  Its scale is the thesis' own density-term scale
-    ``gamma * l_c`` (Eq. 4.21): ``rms(dp) = kappa * gamma * l_c`` with ``l_c`` the contact
-    length at the static sinkage of the operating point (Eq. 4.19).  ``u`` is the distance
+    ``gamma * l_c`` (Eq. 4.21): ``rms(dp) = kappa * gamma * l_c * k'a / k'a,smooth`` with
+    ``l_c`` the contact length at the static sinkage of the operating point (Eq. 4.19) and
+    ``k'a / k'a,smooth`` the wheel's own density coefficient relative to the smooth wheel's
+    (2.0, Table 4.2): the fluctuation is a density effect, so it scales with the density term
+    the thesis tuned for that wheel (k'a = 0.03 on the grouser wheels of Table 5.1, 0.05 in
+    Table 6.1), and is unchanged on the smooth wheel (issue 12: at the smooth wheel's scale it
+    made the grouser tables worse).  ``u`` is the distance
     travelled by the rim, ``r * wheel angle``: the fluctuation is carried with the soil that the
     rim drags through the contact, not fixed in the terrain bed.  Correlation
     ``exp(-(du / ell)^2)`` (Gaussian: smooth, no discontinuities, which the thesis' records
@@ -176,8 +181,19 @@ def static_contact_length(cfg: TestbedConfig) -> float:
                                       model.exit_angle(z, r, cfg.contact.eta), r))
 
 
+#: the smooth wheel's density coefficient k'a (thesis Table 4.2), the fluctuation's reference
+SMOOTH_KA_PRIME = 2.0
+
+
+def density_scale(cfg: TestbedConfig) -> float:
+    """k'a of the configured wheel over the smooth wheel's (Eq. 4.21/5.8 coefficients): the
+    factor that carries the fluctuation, a density effect, from the smooth wheel it was found
+    on to a wheel whose own density term the thesis tuned smaller (grousers: 0.03)."""
+    return float(cfg.dynamic.ka_prime) / SMOOTH_KA_PRIME
+
+
 class StressFluctuation(Effect):
-    """Random uniform pressure along the rim path, rms = kappa * gamma * l_c [Pa]."""
+    """Random uniform pressure along the rim path, rms = kappa * gamma * l_c * k'a/2.0 [Pa]."""
 
     name = "stress_fluctuation"
     kind = "stochastic"
@@ -278,7 +294,8 @@ def augmented_effects(cfg: TestbedConfig, params: AugmentedParams | None = None,
     validate_params(p)
     out: list[Effect] = []
     if p.fluctuation_rms_over_gamma_lc > 0:
-        rms = p.fluctuation_rms_over_gamma_lc * cfg.soil.gamma_N_per_m3 * static_contact_length(cfg)
+        rms = (p.fluctuation_rms_over_gamma_lc * cfg.soil.gamma_N_per_m3 * static_contact_length(cfg)
+               * density_scale(cfg))
         out.append(StressFluctuation(rms, p.correlation_length_m, cfg.wheel.radius_m,
                                      p.seed if seed is None else seed, coordinate))
     if p.coulomb_friction_N > 0:

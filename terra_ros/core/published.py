@@ -1,7 +1,7 @@
 """Closing the loop on the thesis' published measurements (issue 6).
 
-The "RMS Experimental" columns of thesis Tables 4.3, 4.4, 4.5 (smooth wheel, 15/48/64 N) and
-5.2 (16 x 10 mm grousers, 66 N) are measurements nobody here made.  This module
+The "RMS Experimental" columns of thesis Tables 4.3, 4.4, 4.5 (smooth wheel, 15/48/64 N),
+5.2 and 5.3 (16 x 10 mm grousers, 66 N and 48 N) are measurements nobody here made.  This module
 
 * simulates every published operating point with the thesis model and with the augmented
   model (:mod:`terra_ros.core.augmented`), each run with its eta (ERRATA 8);
@@ -36,7 +36,7 @@ from .config import TestbedConfig, load_config
 from .testbed import butterworth, simulate, static_sinkage
 
 REPO = Path(__file__).resolve().parents[2]
-TABLES = ("4.3", "4.4", "4.5", "5.2")
+TABLES = ("4.3", "4.4", "4.5", "5.2", "5.3")
 SMOOTH_TABLES = ("4.3", "4.4", "4.5")
 RMS_CHANNELS = ("sinkage_m", "drawbar_pull_N", "normal_force_N")
 ALL_CHANNELS = RMS_CHANNELS + ("torque_Nm",)
@@ -56,7 +56,7 @@ GRID = {
 MEAN_TOL = 0.02
 
 #: bump when simulate_point/window_stats change what a cached result means
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -297,17 +297,54 @@ def fit(train_points, results: dict, candidates, coordinate="rim", mean_tol=MEAN
     return best, score(train_points, results, params_key(best, coordinate))
 
 
+def inner_table_score(train_points, results: dict, candidates, coordinate: str,
+                      mean_tol=MEAN_TOL) -> float:
+    """Leave-one-table-out mean over the tables of ``train_points`` only (for choices that
+    must be made inside a training fold: issue 15 item 7)."""
+    tabs = sorted({p.table for p in train_points})
+    out = []
+    for t in tabs:
+        tr = [p for p in train_points if p.table != t]
+        he = [p for p in train_points if p.table == t]
+        bp, _ = fit(tr, results, candidates, coordinate, mean_tol)
+        out.append(score(he, results, params_key(bp, coordinate)))
+    return float(np.mean(out))
+
+
+def nested_carrier_cv(points, results_by_coord: dict, cands_by_coord: dict,
+                      mean_tol=MEAN_TOL) -> list[dict]:
+    """Leave one table out with the fluctuation's carrier chosen *inside* each training fold.
+
+    For each held-out table: every carrier (rim, terrain, slip) is scored by an inner
+    leave-one-table-out over the training tables alone; the best is refitted on all training
+    tables and scored on the held-out table.  The held-out table never takes part in the
+    choice (issue 15 item 7: the rim carrier had been kept for its held-out score)."""
+    rows = []
+    for label, train, held in folds(points, "table"):
+        inner = {c: inner_table_score(train, results_by_coord[c], cands_by_coord[c], c, mean_tol)
+                 for c in cands_by_coord}
+        chosen = min(inner, key=inner.get)
+        bp, _ = fit(train, results_by_coord[chosen], cands_by_coord[chosen], chosen, mean_tol)
+        rows.append({"label": label, "inner": inner, "carrier": chosen, "params": bp,
+                     "held": held,
+                     "after": score(held, results_by_coord[chosen], params_key(bp, chosen)),
+                     "before": score(held, results_by_coord[chosen], "thesis")})
+    return rows
+
+
 def folds(points, scheme: str) -> list[tuple[str, list, list]]:
     """(held-out label, train points, held-out points).
 
     ``load``:  smooth wheel only; fit on two loads, score the third (Tables 4.3/4.4/4.5).
-    ``table``: all four tables; fit on three, score the fourth (the grouser table included).
+    ``table``: all five tables; fit on four, score the fifth (the grouser tables included).
     """
     tables = SMOOTH_TABLES if scheme == "load" else TABLES
     pts = [p for p in points if p.table in tables]
     out = []
     for tid in tables:
         held = [p for p in pts if p.table == tid]
+        if not held:
+            continue
         train = [p for p in pts if p.table != tid]
         label = f"Table {tid} ({held[0].load_N:g} N, {held[0].wheel})"
         out.append((label, train, held))
