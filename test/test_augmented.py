@@ -105,8 +105,14 @@ def test_means_stay_those_of_the_thesis_model(preset, load, slip, eta):
     au = _sim_json(*common, "--model", "augmented")
     for ch in ("sinkage_m", "drawbar_pull_N", "normal_force_N", "torque_Nm"):
         assert au["mean"][ch] == pytest.approx(th["mean"][ch], rel=0.03), ch
-    # ... and the augmentation does act on the oscillations
-    assert au["rms"]["drawbar_pull_N"] > 1.1 * th["rms"]["drawbar_pull_N"]
+    # ... and the augmentation does act on the oscillations: strongly on the smooth wheel; on
+    # a grouser wheel the fluctuation is scaled by that wheel's k'a (0.03 / 2.0), so only the
+    # guide friction and the runout remain and the grouser term dominates (issue 12)
+    ratio = au["rms"]["drawbar_pull_N"] / th["rms"]["drawbar_pull_N"]
+    if "grouser" in preset:
+        assert ratio != 1.0 and abs(ratio - 1.0) < 0.1, ratio
+    else:
+        assert ratio > 1.1, ratio
 
 
 def test_packaged_parameters_are_physical_with_units():

@@ -1,7 +1,7 @@
 # Augmented model: the effects found in the thesis' published RMS measurements (issue 6).
-# Written by `scripts/published_loop.py --fit-yaml` (grid fit on all 15 published operating
-# points = 45 RMS cells of Tables 4.3/4.4/4.5/5.2, 5 Hz-filtered RMS, window 10-20 s of a
-# 20 s run).  Mean |ln(model/measured)| over those cells: thesis 1.049, augmented 0.515.
+# Written by `scripts/published_loop.py --fit-yaml` (grid fit on all 19 published operating
+# points = 57 RMS cells of Tables 4.3/4.4/4.5/5.2/5.3, 5 Hz-filtered RMS, window 10-20 s of a
+# 20 s run).  Mean |ln(model/measured)| over those cells: thesis 0.901, augmented 0.473.
 # Cross-validation and evidence: docs/published_loop.md.  Units are part of every entry.
 effects:
   stress_fluctuation:
