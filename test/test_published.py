@@ -20,8 +20,8 @@ DOC = REPO / "docs" / "published_loop.md"
 
 def test_operating_points_carry_the_published_columns():
     pts = P.operating_points()
-    cells = rms_cells("experimental")
-    assert len(pts) * 3 == len(cells)
+    cells = rms_cells("experimental", P.TABLES)
+    assert len(pts) * 3 == len(cells) == 57
     by = {(c["table"], c["slip"], c["channel"]): c for c in cells}
     for pt in pts:
         for ch in P.RMS_CHANNELS:
@@ -82,8 +82,8 @@ def _doc_rows():
     sections = re.split(r"^### ", text, flags=re.M)
     out = {}
     for sec in sections:
-        key = "load" if sec.startswith("Leave one load out") else (
-            "table" if sec.startswith("Leave one table out") else None)
+        key = "load" if sec.startswith("Leave one load out (") else (
+            "table" if sec.startswith("Leave one table out (") else None)
         if key:
             out[key] = [m.groups() for m in pat.finditer(sec)]
     return text, out
@@ -91,9 +91,12 @@ def _doc_rows():
 
 def test_report_exists_and_every_held_out_smooth_load_improves():
     text, rows = _doc_rows()
-    assert len(rows["load"]) == 3 and len(rows["table"]) == 4
+    assert len(rows["load"]) == 3 and len(rows["table"]) == 5
     for _, _, _, _, _, _, before, after in rows["load"]:
         assert float(after) < float(before)
+    # issue 12: leave one table out over all five tables, no table worse than the thesis model
+    for _, _, _, _, _, _, before, after in rows["table"]:
+        assert float(after) <= float(before)
     assert "3 fitted parameters" in text
 
 

@@ -163,7 +163,8 @@ def independent_fraction(x, smooth_bins: int = 25) -> float:
     c, *_ = np.linalg.lstsq(A, x, rcond=None)
     xd = (x - A @ c) * np.hanning(n)
     P = np.abs(np.fft.rfft(xd)) ** 2
-    floor = ndimage.median_filter(P[1:], size=max(3, int(smooth_bins)), mode="nearest")
+    # mirror at the edges: "nearest" would repeat the first bin, i.e. a slow line (runout)
+    floor = ndimage.median_filter(P[1:], size=max(3, int(smooth_bins)), mode="mirror")
     s1, s2 = float(np.sum(floor)), float(np.sum(floor ** 2))
     if s1 <= 0 or s2 <= 0:
         return 1.0
