@@ -129,6 +129,13 @@ class StepFamily(Family):
     def effects(self, theta):
         return [fx.SoilChange(self.at_s, 1.0 + float(theta[0]))]
 
+    #: a soil change smaller than this is not material, whatever it does to the residual
+    #: (a trend misfit buys a 0.4 % "step" otherwise)
+    MIN_RATIO_CHANGE = 0.02
+
+    def material(self, theta) -> bool:
+        return abs(float(theta[0])) >= self.MIN_RATIO_CHANGE
+
     def describe(self, theta, data):
         return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
                 "parameters": {"at_s": self.at_s,

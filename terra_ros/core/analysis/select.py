@@ -209,7 +209,8 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             break
         H_full = ev.criterion(p_full, ev.test, k)
         gain = _best_gain(ev.rms(pred, ev.test), ev.rms(p_full, ev.test))
-        if H_full > H_cur - DELTA_H or gain < MIN_GAIN:
+        material = getattr(cand, "material", lambda th: True)(th_full[-1])
+        if H_full > H_cur - DELTA_H or gain < MIN_GAIN or not material:
             say(f"  {cand.name} not confirmed by the whole-simulation refit "
                 f"(dH = {H_full - H_cur:.1f}, best held-out RMS gain {gain:.1%})")
             cands = [c for c in cands if c is not cand]
