@@ -138,6 +138,7 @@ def run(args) -> int:
     from ..cli import CommandError
     from ..core.config import load_config
     from ..nodes import resolve_config
+    from ..nodes.childproc import die_with_parent
     from ..nodes.monitor import Monitor, local_env, start_node, stop_process, truth_values
 
     if not args.rate > 0:
@@ -183,7 +184,7 @@ def run(args) -> int:
                    str(args.rate), "--clock", "--wait-for-subscribers", "1", "--quiet"]
             out = log("replay") or subprocess.DEVNULL
             procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                          start_new_session=True))
+                                          start_new_session=True, preexec_fn=die_with_parent))
             what = f"bag {args.bag} replayed at {args.rate:g}x"
         else:
             params = {"config": str(resolve_config(args.config)), "load_N": args.load,

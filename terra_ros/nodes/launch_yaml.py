@@ -35,6 +35,8 @@ from pathlib import Path
 
 import yaml
 
+from .childproc import die_with_parent
+
 REPO_LAUNCH_DIR = Path(__file__).resolve().parents[2] / "launch"
 _SUBST = re.compile(r"\$\(([^()]*)\)")
 _NODE_KEYS = {"pkg", "exec", "name", "namespace", "param", "remap", "output", "args"}
@@ -341,7 +343,8 @@ def start(nodes: list[NodeSpec], env: dict | None = None, log_dir=None) -> list[
                 out = open(Path(log_dir) / (n.full_name.strip("/").replace("/", "_") + ".log"), "w")
             procs.append(subprocess.Popen(n.command(), env=env, stdout=out,
                                           stderr=subprocess.STDOUT if out else None,
-                                          start_new_session=True))
+                                          start_new_session=True,
+                                          preexec_fn=die_with_parent))
             if out is not None:
                 out.close()
     except BaseException:

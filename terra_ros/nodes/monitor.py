@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from ..core.estimator import ESTIMATE_UNITS
 from . import msgs
+from .childproc import die_with_parent
 
 
 
@@ -105,7 +106,8 @@ def start_node(node: str, params: dict | None = None, env: dict | None = None,
     """Start a node as its own process (own process group, so stop_process reaches it)."""
     out = log if log is not None else subprocess.DEVNULL
     return subprocess.Popen(node_command(node, params, params_file, namespace, name), env=env,
-                            stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=die_with_parent)
 
 
 def stop_process(proc: subprocess.Popen | None, timeout: float = 5.0) -> int | None:
