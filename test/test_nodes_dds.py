@@ -205,19 +205,25 @@ def test_bad_input_is_diagnosed_and_the_estimator_recovers(ros_domain, tmp_path)
         def now_ns():
             return int(m.latest("kphi_prime")[0] * 1e9)
 
-        # NaN and inf
+        # crafted samples (NaN, inf, a stamp out of order) from this process: that makes it a
+        # second publisher on every input, which the input health reports as an ERROR naming
+        # both publishers, rejecting samples until one is left (issue 10); the node stays up.
+        # NaN/inf/out-of-order from a single source are covered in test_estimator_input.py.
         wall = time.monotonic()
         m.publish_sample(now_ns() + 123, drawbar_pull_N=float("nan"))
         m.publish_sample(now_ns() + 457, sinkage_m=float("inf"))
-        d = wait_diag(m, lambda d: "non-finite" in d["message"], wall, 15, "non-finite")
-        assert d["level"] == "WARN"
-        assert int(d["values"]["samples_rejected"]) >= 2
-
-        # a stamp older than the last one (less than the reset jump)
-        wall = time.monotonic()
         m.publish_sample(now_ns() - 500_000_123)
-        d = wait_diag(m, lambda d: "out of order" in d["message"], wall, 15, "out of order")
-        assert d["level"] == "WARN"
+        d = wait_diag(m, lambda d: "several publishers on /wheel/wrench" in d["message"], wall, 15,
+                      "several publishers")
+        assert d["level"] == "ERROR"
+        assert "/terra_monitor" in d["message"] and "/wheel_sim" in d["message"], d["message"]
+        m.stop_publishing()
+        wall = time.monotonic()
+        wait_diag(m, lambda d: "several publishers" not in d["message"], wall, 20, "one publisher again")
+        assert rig.alive()
+        t_back = m.latest("kphi_prime")[0]
+        wait_stamp(m, t_back + 3.0)
+        assert_close(m, TRACK, "3 s after the second publisher left")
 
         # time jumping backwards: the simulator restarts, its stamps start again from 0
         # (what a bag restarting does): reset, diagnosed, then re-converged

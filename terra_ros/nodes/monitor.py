@@ -297,6 +297,12 @@ class Monitor:
         for pub, m in zip(self._pubs, msgs.measurement_msgs(stamp_ns, **vals)):
             pub.publish(m)
 
+    def stop_publishing(self) -> None:
+        """Destroy the crafted-sample publishers (the input has one publisher again)."""
+        for pub in self._pubs or []:
+            self.node.destroy_publisher(pub)
+        self._pubs = None
+
     def publish_config(self, text: str) -> None:
         """Publish a (possibly malformed) /testbed/config document, transient local."""
         if getattr(self, "_config_pub", None) is None:
