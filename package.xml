@@ -23,7 +23,10 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rmw_fastrtps_cpp</exec_depend>
 
-  <!-- Python dependencies, by rosdep key (rosdep/python.yaml); the last three are pip keys -->
+  <!-- Python dependencies (setup.py install_requires), by rosdep key.  From ros/rosdistro's
+       rosdep/python.yaml: numpy, scipy, yaml, matplotlib, filterpy-pip.  Not defined there
+       (or not for Ubuntu noble): the four keys after them, defined in rosdep/terra_ros.yaml
+       (README "ROS 2 workspace" says how to add it to rosdep's sources). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
@@ -32,6 +35,7 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>python3-numba-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -13,6 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.yaml")),
+        ("share/" + package_name + "/rosdep", glob("rosdep/*.yaml")),
     ],
     package_data={"terra_ros": ["data/*.yaml", "data/cmu_single_wheel/*.csv",
                                "data/cmu_single_wheel/LICENSE", "data/cmu_single_wheel/README.md"]},

@@ -32,7 +32,22 @@ def add_parser(sub):
     p.add_argument("--max-effects", type=int, default=3, metavar="N",
                    help="at most N effects (default 3)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--wheel", metavar="NS", help="the wheel to analyse in a bag of several "
+                   "wheels (e.g. /fl; default: every wheel, reported as BAG[/fl])")
     return p
+
+
+def _items(bags, wheel):
+    """(path, wheel, label) per analysis: a bag of several wheels gives one per wheel."""
+    from ..core import bagio
+    out = []
+    for path in bags:
+        wheels = [wheel] if wheel is not None else bagio.bag_wheels(path)
+        if len(wheels) > 1:
+            out += [(path, w, f"{path}[{w}]") for w in wheels]
+        else:
+            out.append((path, wheel, path))
+    return out
 
 
 def run(args) -> int:
@@ -61,11 +76,12 @@ def run(args) -> int:
     results = []
     command = "terra-ros analyze " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 2 and sys.argv[1] == "analyze" else None
-    for path in args.bags:
-        say(f"reading {path}")
+    items = _items(args.bags, getattr(args, "wheel", None))
+    for path, wheel, label in items:
+        say(f"reading {label}")
         try:
-            bag = bagio.read_bag(path, sim=False)      # never /sim/
-            data = RunData.from_bag(bag, source=path)
+            bag = bagio.read_bag(path, sim=False, wheel=wheel)      # never /sim/
+            data = RunData.from_bag(bag, source=label)
             if args.declared_model == "classic":
                 d = data.declared
                 data.declared = replace(d, dynamic=replace(d.dynamic, enabled=False))
@@ -79,13 +95,14 @@ def run(args) -> int:
             raise CommandError(f"{path}: {exc}") from None
         res["declared_model"]["analysed_as"] = args.declared_model
         if args.report:
-            out = Path(args.report) if len(args.bags) == 1 else Path(args.report) / Path(path).name
+            name = Path(path).name + ("" if label == path else "_" + wheel.strip("/").replace("/", "_"))
+            out = Path(args.report) if len(items) == 1 else Path(args.report) / name
             try:
                 md = write_report(res, out, command)
             except OSError as exc:
                 raise CommandError(f"--report {out}: {exc}") from None
             say(f"report: {md}")
-        say(f"{path}: {res['conclusion']}")
+        say(f"{label}: {res['conclusion']}")
         results.append(to_json(res))
         if not args.json:
             _print_summary(results[-1])

@@ -12,6 +12,8 @@ def add_parser(sub):
     p = sub.add_parser("bag-info", aliases=["baginfo"], help="validate a contract bag and summarise it")
     p.add_argument("bag", help="rosbag2 directory (metadata.yaml + .mcap)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--wheel", metavar="NS", help="the wheel to summarise in a bag of several "
+                   "wheels (default: the first; all are listed)")
     return p
 
 
@@ -23,7 +25,11 @@ def _finite_mean(a) -> float | None:
 
 
 def run(args) -> int:
-    data = bagio.read_bag(args.bag, sim=True)
+    wheels = bagio.bag_wheels(args.bag)
+    wheel = getattr(args, "wheel", None)
+    if wheel is None and len(wheels) > 1:
+        wheel = wheels[0]
+    data = bagio.read_bag(args.bag, sim=True, wheel=wheel)
     topics = bagio.bag_topics(args.bag)
     cfg = data.config
     info = {
@@ -38,6 +44,8 @@ def run(args) -> int:
                      "slip": cfg.run.slip, "eta": cfg.contact.eta,
                      "filtered": bool(cfg.sensor.enabled and cfg.sensor.filter_enabled)},
         "means": {f: _finite_mean(getattr(data, f)) for f in bagio.MEASUREMENT_FIELDS},
+        "wheels": wheels,
+        "wheel": bagio.normalize_namespace(wheel) if wheel is not None else (wheels or ["/"])[0],
         "has_truth": data.truth is not None,
         "diagnostics": data.diagnostics,
     }
@@ -50,6 +58,8 @@ def run(args) -> int:
           f"{info['sample_rate_Hz']:.1f} Hz, {info['size_bytes'] / 1e6:.2f} MB")
     for t in topics:
         print(f"  {t.name:<22} {t.msgtype:<34} {t.count:>7}{'  transient-local' if t.transient_local else ''}")
+    if len(wheels) > 1:
+        print(f"wheels: {', '.join(wheels)} (summarised: {info['wheel']}; --wheel NS for another)")
     d = info["declared"]
     print(f"declared: grousers {d['wheel_grousers']}, W = {d['normal_load_N']:g} N, slip = {d['slip']:g}, "
           f"eta = {d['eta']:g}, filtered = {d['filtered']}")

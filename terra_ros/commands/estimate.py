@@ -31,6 +31,9 @@ def add_parser(sub):
     p.add_argument("--plot", metavar="PNG", help="draw the estimates with +-2 sigma bands")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--force", action="store_true", help="replace existing --csv/--plot files")
+    p.add_argument("--wheel", metavar="NS", help="the wheel to estimate in a bag of several "
+                   "wheels (e.g. /fl; default: every wheel in turn, --csv/--plot names get "
+                   "the wheel as a suffix)")
     return p
 
 
@@ -55,6 +58,66 @@ class _Progress:
 
 
 def run(args) -> int:
+    """One wheel (a one-wheel bag, or ``--wheel``), or every wheel of a several-wheel bag."""
+    from ..core.bagio import bag_wheels
+    if getattr(args, "wheel", None) is None:
+        wheels = bag_wheels(args.bag)
+        if len(wheels) > 1:
+            return run_wheels(args, wheels)
+    return run_one(args)
+
+
+def _suffixed(path, wheel: str):
+    """``est.csv`` + ``/fl`` -> ``est_fl.csv`` (one output file per wheel)."""
+    if not path:
+        return path
+    from pathlib import Path
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}_{wheel.strip('/').replace('/', '_')}{p.suffix}"))
+
+
+def run_wheels(args, wheels) -> int:
+    """Every wheel of a bag of several wheels (CONTRACT "Several wheels"), one after the other.
+
+    ``--json`` prints one object ``{"bag": ..., "wheels": {"/fl": {...}, ...}}`` whose entries
+    are each wheel's own ``--json`` object; a wheel that cannot be estimated gets
+    ``{"error": "..."}`` and the others go on (exit 1 if any failed).
+    """
+    import contextlib
+    import io
+    from argparse import Namespace
+
+    from ..cli import CommandError
+    from ..core.config import ConfigError
+    from ..core.model import ModelError
+    from ..core.testbed import SimulationError
+    results, failed = {}, 0
+    for k, wheel in enumerate(wheels):
+        sub = Namespace(**{**vars(args), "wheel": wheel, "csv": _suffixed(args.csv, wheel),
+                           "plot": _suffixed(args.plot, wheel)})
+        if not args.no_progress:
+            print(f"wheel {wheel} ({k + 1} of {len(wheels)})", file=sys.stderr, flush=True)
+        buf = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(buf):
+                run_one(sub)
+        except (CommandError, ConfigError, ModelError, SimulationError) as exc:
+            failed += 1
+            results[wheel] = {"error": str(exc)}
+            if not args.json:
+                print(f"[{wheel}] error: {exc}")
+            continue
+        if args.json:
+            results[wheel] = json.loads(buf.getvalue())
+        else:
+            print(f"[{wheel}]")
+            sys.stdout.write(buf.getvalue())
+    if args.json:
+        print(json.dumps({"bag": str(args.bag), "wheels": results}, allow_nan=False))
+    return 1 if failed else 0
+
+
+def run_one(args) -> int:
     from ..cli import CommandError, check_output_file
     from ..core.bagio import read_bag
 
@@ -62,7 +125,7 @@ def run(args) -> int:
         if path:
             check_output_file(path, option, args.force)
     params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
-    bag = read_bag(args.bag)
+    bag = read_bag(args.bag, wheel=getattr(args, "wheel", None))
     if len(bag) < 2:
         raise CommandError(f"{args.bag}: the bag holds {len(bag)} samples, nothing to estimate")
     block_n = max(1, int(round(bag.config.run.sample_rate_Hz / params.update_rate_Hz)))

@@ -57,7 +57,40 @@ def add_parser(sub):
                    help="thesis model (default) or with the effect found in the published data")
     p.add_argument("--no-truth-samples", action="store_true",
                    help="omit the per-sample truth (/sim/samples); /sim/truth is always written")
+    p.add_argument("--namespace", metavar="NS",
+                   help="put the wheel's topics under NS (/NS/wheel/wrench ..., CONTRACT "
+                        "\"Several wheels\")")
+    p.add_argument("--wheel", action="append", metavar="NS[:KEY=VAL,...]", dest="wheels",
+                   help="a bag of several wheels: one --wheel per wheel, each under its "
+                        "namespace, with its own load, slip, eta or seed (e.g. "
+                        "--wheel fl:load=20,slip=0.2 --wheel fr:load=18); other options "
+                        "apply to every wheel; seeds default to --seed + the wheel's index")
     return p
+
+
+_WHEEL_KEYS = {"load": float, "slip": float, "eta": float, "seed": int}
+
+
+def parse_wheel(spec: str) -> tuple[str, dict]:
+    """``'fl:load=20,slip=0.2'`` -> ``('/fl', {'load': 20.0, 'slip': 0.2})``."""
+    ns, _, rest = spec.partition(":")
+    ns = ns.strip().strip("/")
+    if not ns or any(ch in ns for ch in " :=,"):
+        raise ConfigError(f"--wheel {spec!r}: expected NS[:KEY=VAL,...] with a namespace such as fl")
+    out = {}
+    for item in rest.split(","):
+        if not item.strip():
+            continue
+        key, sep, val = item.partition("=")
+        key = key.strip()
+        if not sep or key not in _WHEEL_KEYS:
+            raise ConfigError(f"--wheel {spec!r}: unknown setting {item!r} "
+                              f"(known: {', '.join(_WHEEL_KEYS)})")
+        try:
+            out[key] = _WHEEL_KEYS[key](val)
+        except ValueError:
+            raise ConfigError(f"--wheel {spec!r}: {key} must be a number, got {val!r}") from None
+    return "/" + ns, out
 
 
 # -- argument parsing helpers ---------------------------------------------------------------
@@ -361,6 +394,50 @@ def _record_streaming(cfg, total, run, out, declared, truth, settle_s, decimate,
 
 
 def run(args) -> int:
+    """One wheel (root names, or under --namespace), or several (--wheel ..., one bag)."""
+    wheels = [parse_wheel(w) for w in (args.wheels or [])]
+    if wheels and args.namespace:
+        raise ConfigError("--namespace is for one wheel; with --wheel each wheel names its own")
+    if not wheels and not args.namespace:
+        return run_one(args)
+    if args.namespace:
+        ns = "/" + args.namespace.strip().strip("/")
+        if ns == "/":
+            raise ConfigError("--namespace: give a namespace such as fl (the root is the default)")
+        wheels = [(ns, {})]
+    seen = set()
+    for ns, _ in wheels:
+        if ns in seen:
+            raise ConfigError(f"--wheel {ns} given twice")
+        seen.add(ns)
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise bagio.BagError(f"{out} exists already (not overwriting; use --force)")
+    import shutil
+    import tempfile
+    from argparse import Namespace
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.wheels.", dir=out.parent if
+                                out.parent.exists() else None))
+    try:
+        parts = {}
+        for k, (ns, over) in enumerate(wheels):
+            sub = Namespace(**{**vars(args), "out": str(tmp / ns.strip("/").replace("/", "_")),
+                               "force": False, "load": over.get("load", args.load),
+                               "slip": over.get("slip", args.slip),
+                               "eta": over.get("eta", args.eta),
+                               "seed": over.get("seed", args.seed + k)})
+            print(f"wheel {ns}:", end=" ", flush=True)
+            run_one(sub)
+            parts[ns] = sub.out
+        bagio.merge_wheel_bags(parts, out, overwrite=args.force)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"wrote {out}: {len(parts)} wheel{'s' if len(parts) > 1 else ''} "
+          f"({', '.join(parts)}), {bagio.bag_size_bytes(out) / 1e6:.2f} MB")
+    return 0
+
+
+def run_one(args) -> int:
     cfg = load_config(args.config).with_overrides(load_N=args.load, slip=args.slip, eta=args.eta)
     cfg = replace(cfg, sensor=replace(cfg.sensor, enabled=bool(args.sensor)))
     declared_cfg = cfg

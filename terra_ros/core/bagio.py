@@ -475,6 +475,87 @@ class BagWriter:
                 self._writer = None
 
 
+def merge_wheel_bags(parts: Mapping, out_dir, overwrite: bool = False, *,
+                     compression_level: int | None = None) -> Path:
+    """One bag of several wheels (CONTRACT "Several wheels") from one-wheel bags.
+
+    ``parts`` maps a namespace (``'/fl'``) to a one-wheel bag; every topic of that bag goes
+    under the namespace (``/wheel/wrench`` -> ``/fl/wheel/wrench``, ``/testbed/config`` ->
+    ``/fl/testbed/config``, ``/sim/truth`` -> ``/fl/sim/truth``) with its type and offered
+    QoS, and the messages of all parts are written in one log-time order (streamed: memory
+    does not grow with the bags).  Written next to ``out_dir`` and moved into place at the end.
+    """
+    import heapq
+
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+    if len(parts) < 1:
+        raise BagError("merge_wheel_bags: no wheel given")
+    names = {}
+    for ns, path in parts.items():
+        key = normalize_namespace(ns)
+        if key == "/":
+            raise BagError("merge_wheel_bags: every wheel needs a namespace (e.g. /fl), not /")
+        if key in names:
+            raise BagError(f"merge_wheel_bags: wheel {key} given twice")
+        names[key] = _check_path(path)
+    out = Path(out_dir)
+    if out.exists():
+        if not overwrite:
+            raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
+        if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
+            raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+    readers = {ns: _open_reader(p) for ns, p in names.items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = tmp_root / out.name
+    try:
+        for ns, r in readers.items():
+            if not any(c.topic == WRENCH for c in r.connections):
+                raise BagError(f"{names[ns]}: not a one-wheel bag (no {WRENCH} topic)")
+        writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.set_custom_data("terra_ros.contract", "CONTRACT.md measurement bag, several wheels")
+        writer.open()
+        if compression_level is not None and hasattr(writer.storage, "compressor"):
+            from functools import partial
+
+            from rosbags.rosbag2 import storage_mcap
+            writer.storage.compressor = partial(storage_mcap.zstd.compress,
+                                                level=int(compression_level))
+        ts = typestore()
+        new_conn = {}
+        for ns, r in readers.items():
+            for c in r.connections:
+                qos = list(getattr(c.ext, "offered_qos_profiles", []) or [])
+                new_conn[(ns, c.id)] = writer.add_connection(
+                    ns + c.topic, c.msgtype, typestore=ts, offered_qos_profiles=qos)
+
+        def stream(ns, r, rank):
+            for seq, (c, stamp, raw) in enumerate(r.messages()):
+                yield int(stamp), rank, seq, new_conn[(ns, c.id)], raw
+        try:
+            for stamp, _, _, conn, raw in heapq.merge(
+                    *(stream(ns, r, k) for k, (ns, r) in enumerate(readers.items()))):
+                writer.write(conn, stamp, raw)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"merge_wheel_bags: corrupt or truncated input ({_one_line(exc)})") from None
+        writer.close()
+        for mcap_file in tmp.glob("*.mcap"):
+            add_chunk_crcs(mcap_file)
+        if out.exists():
+            os.replace(out, tmp_root / (out.name + ".old"))
+        os.replace(tmp, out)
+    finally:
+        for r in readers.values():
+            r.close()
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    return out
+
+
 def _write_messages(writer, conns, c_samp, ns, payload, sizes, samples,
                     omit=(), offset_ns=None, every=None) -> None:
     order = [(conns[t], memoryview(payload[t]), sizes[t]) for t in MEASUREMENT_TOPICS
@@ -793,16 +874,24 @@ def _read_string(raw: bytes, topic: str) -> str:
         raise BagError(f"{topic}: undecodable std_msgs/String ({_one_line(exc)})") from None
 
 
-def _collect_rosbags(p: Path, wanted: list) -> tuple[dict, dict]:
+def _wheel_names(prefix: str) -> tuple[dict, tuple, dict]:
+    """The contract, optional and /sim/ topics of the wheel under ``prefix`` ('' or '/fl')."""
+    return ({prefix + t: m for t, m in CONTRACT_TOPICS.items()},
+            tuple(prefix + t for t in OPTIONAL_TOPICS),
+            {prefix + t: m for t, m in SIM_TOPICS.items()})
+
+
+def _collect_rosbags(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict]:
     """Raw CDR of the wanted topics in log-time order, through rosbags (validating)."""
+    contract, optional, sim_topics = _wheel_names(prefix)
     reader = _open_reader(p)
     try:
         by_topic = {}
         for c in reader.connections:
             by_topic.setdefault(c.topic, []).append(c)
-        for topic, want in CONTRACT_TOPICS.items():
+        for topic, want in contract.items():
             if topic not in by_topic:
-                if topic in OPTIONAL_TOPICS:      # a channel not measured (CONTRACT)
+                if topic in optional:             # a channel not measured (CONTRACT)
                     continue
                 raise BagError(f"{p}: missing topic {topic} ({want})")
             got = {c.msgtype for c in by_topic[topic]}
@@ -810,7 +899,7 @@ def _collect_rosbags(p: Path, wanted: list) -> tuple[dict, dict]:
                 raise BagError(f"{p}: topic {topic} has type {', '.join(sorted(got))}, "
                                f"the contract requires {want}")
         conns = [c for t in wanted for c in by_topic.get(t, [])
-                 if t not in SIM_TOPICS or c.msgtype == SIM_TOPICS[t]]
+                 if t not in sim_topics or c.msgtype == sim_topics[t]]
         raws: dict[str, list] = {t: [] for t in wanted}
         times: dict[str, list] = {t: [] for t in wanted}
         try:
@@ -837,7 +926,7 @@ class _NotFast(Exception):
     pass
 
 
-def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
+def _collect_fast(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict] | None:
     """The same as :func:`_collect_rosbags` for a well-formed single-file MCAP bag, ~3x faster.
 
     Scans the MCAP records directly (chunk CRCs checked, counts compared with metadata.yaml).
@@ -845,6 +934,7 @@ def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
     the problem if there is one).
     """
     from binascii import crc32
+    contract, optional, sim_topics = _wheel_names(prefix)
     u16, u32, u64 = struct.Struct("<H").unpack_from, struct.Struct("<I").unpack_from, \
         struct.Struct("<Q").unpack_from
     try:
@@ -861,10 +951,10 @@ def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
                 return None
             types[tm["name"]] = tm["type"]
             counts[tm["name"]] = int(t["message_count"])
-        if any(types.get(t) != want for t, want in CONTRACT_TOPICS.items()
-               if not (t in OPTIONAL_TOPICS and t not in types)):
+        if any(types.get(t) != want for t, want in contract.items()
+               if not (t in optional and t not in types)):
             return None
-        topics = [t for t in wanted if t in types and (t not in SIM_TOPICS or types[t] == SIM_TOPICS[t])]
+        topics = [t for t in wanted if t in types and (t not in sim_topics or types[t] == sim_topics[t])]
         f = p / files[0]
         if f.stat().st_size > 2**31:
             return None
@@ -933,24 +1023,72 @@ def _collect_fast(p: Path, wanted: list) -> tuple[dict, dict] | None:
     return raws, times
 
 
-def read_bag(path, *, sim: bool = True) -> BagData:
+def wheel_namespaces(topic_names) -> list[str]:
+    """The wheels of a bag by namespace: ``'/'`` for a one-wheel bag's root names, ``'/fl'``
+    for ``/fl/wheel/wrench`` (CONTRACT "Several wheels"), sorted."""
+    out = set()
+    for name in topic_names:
+        if name == WRENCH:
+            out.add("/")
+        elif name.endswith(WRENCH):
+            out.add(name[:-len(WRENCH)])
+    return sorted(out)
+
+
+def normalize_namespace(ns: str | None) -> str:
+    """``'fl'``, ``'/fl/'``, ``'/fl'`` -> ``'/fl'``; ``None``, ``''``, ``'/'`` -> ``'/'``."""
+    text = (ns or "").strip().strip("/")
+    return "/" + text
+
+
+def bag_wheels(path) -> list[str]:
+    """The wheel namespaces of a bag (see :func:`wheel_namespaces`)."""
+    return wheel_namespaces(i.name for i in bag_topics(path))
+
+
+def _choose_wheel(p: Path, wheel: str | None) -> str:
+    """Topic prefix ('' or '/fl') of the wheel to read; one line naming the choices if unclear."""
+    wheels = wheel_namespaces(i.name for i in bag_topics(p))
+    if wheel is not None:
+        ns = normalize_namespace(wheel)
+        if ns not in wheels:
+            have = ", ".join(wheels) if wheels else "none"
+            raise BagError(f"{p}: no wheel {ns} in this bag (its wheels: {have})")
+        return "" if ns == "/" else ns
+    if len(wheels) > 1:
+        raise BagError(f"{p}: a bag of several wheels ({', '.join(wheels)}): choose one "
+                       f"(--wheel NS)")
+    return "" if not wheels or wheels[0] == "/" else wheels[0]
+
+
+def read_bag(path, *, sim: bool = True, wheel: str | None = None) -> BagData:
     """Read a contract bag (see the module docstring); raises :class:`BagError`.
 
     Samples are paired by identical header stamps across the four measurement topics;
     samples missing on some topic, duplicated or out-of-order stamps are reported in
     ``.diagnostics`` (and dropped/sorted).  ``sim=False`` skips the /sim/ topics.
+
+    A bag of several wheels (CONTRACT "Several wheels": ``/fl/wheel/wrench`` ...) is read one
+    wheel at a time: ``wheel='/fl'`` (or ``'fl'``).  Without ``wheel`` a one-wheel bag is read
+    whatever its namespace, and a bag of several wheels is refused in one line naming them.
+    The wheel's configuration is its own ``/fl/testbed/config``.
     """
     p = _check_path(path)
+    prefix = _choose_wheel(p, wheel)
     wanted = list(CONTRACT_TOPICS) + ([SIM_TRUTH, SIM_SAMPLES] if sim else [])
-    fast = _collect_fast(p, wanted)
+    names = [prefix + t for t in wanted]
+    fast = _collect_fast(p, names, prefix)
     if fast is None:                      # anything unusual: rosbags reads it (or names the error)
-        raws, log_times = _collect_rosbags(p, wanted)
+        raws, log_times = _collect_rosbags(p, names, prefix)
     else:
         raws, log_times = fast
+    if prefix:                            # back to the root names used below
+        raws = {t: raws[prefix + t] for t in wanted}
+        log_times = {t: log_times[prefix + t] for t in wanted}
     sample_times = log_times.get(SIM_SAMPLES, [])
 
     if not raws[CONFIG]:
-        raise BagError(f"{p}: no message on {CONFIG} (the declared configuration)")
+        raise BagError(f"{p}: no message on {prefix}{CONFIG} (the declared configuration)")
     config_yaml = _read_string(raws[CONFIG][0], CONFIG)
     try:
         config = config_from_contract_yaml(config_yaml)
@@ -971,7 +1109,7 @@ def read_bag(path, *, sim: bool = True) -> BagData:
             absent.append(topic)                  # the channel is not measured (CONTRACT)
             continue
         if not raws[topic]:
-            raise BagError(f"{p}: topic {topic} has no messages")
+            raise BagError(f"{p}: topic {prefix}{topic} has no messages")
         try:
             stamps, vals = _decode_topic(topic, msgtype, raws[topic])
         except BagError as exc:
