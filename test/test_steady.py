@@ -218,3 +218,36 @@ def test_argument_errors_are_one_line(capsys):
     assert err == ["terra-ros steady: error: the following arguments are required: --config"]
     rc, _, err = _main(capsys, TRIALS, "--config", PRESET, "--doc", "x.md")
     assert rc == 2 and err.strip() == "terra-ros: error: --doc needs --report DIR (where its figures go)"
+
+
+def test_held_out_level_never_influences_the_choice_in_its_fold(tmp_path):
+    """The selection inside an outer fold reads only the fold's training levels: corrupting
+    the held-out level's measured sinkage and pull changes neither the inner scores, the
+    training fits and AIC, nor the chosen form -- only the held-out error."""
+    cfg = config_from_dict(TRUTH)
+
+    def effects_for(slip, load):
+        return ss.slip_sinkage_effects(cfg.with_overrides(load_N=load, slip=slip), "shear", 0.5,
+                                       settling_length_m=0.004)
+
+    rows = sy.generate_trials(cfg, SLIPS[:4], LOADS[:2], effects_for=effects_for)
+    s = st.SteadySettings()
+    tr, _ = st.read_trials(sy.write_trials_csv(tmp_path / "g.csv", rows), cfg.wheel, s)
+    prior, scale = _prior_off_truth(cfg, s), st.residual_scale(tr, s)
+    j = len(tr.level_slip) - 1
+    bad = st.Trials(**{k: getattr(tr, k).copy() for k in tr.__dataclass_fields__})
+    bad.sinkage_m[tr.level == j] += 0.01
+    bad.drawbar_pull_N[tr.level == j] -= 5.0
+    forms = [None, "shear"]
+    got = [{f: st.fold_candidate(t, j, cfg.wheel, prior, scale, f) for f in forms}
+           for t in (tr, bad)]
+    for f in forms:
+        a, b = got[0][f], got[1][f]
+        assert a.inner_score == b.inner_score and a.aic == b.aic
+        assert a.fit.point == b.fit.point
+        np.testing.assert_array_equal(a.pred["sinkage_m"], b.pred["sinkage_m"])
+    assert st.choose(got[0], forms) == st.choose(got[1], forms) == "shear"
+    assert st.choose(got[0], forms, "aic") == "shear"
+    err = [np.abs(g["shear"].pred["sinkage_m"] - t.sinkage_m[t.level == j]).max()
+           for t, g in zip((tr, bad), got)]
+    assert err[0] < 2e-4 < 0.005 < err[1]

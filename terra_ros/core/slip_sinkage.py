@@ -5,16 +5,22 @@ wheel that slips also carries soil rearward and sits in the rut it digs, so the 
 sinkage (below the initial surface) is the contact sinkage z_c plus an excavated depth
 dz(i).  Each form below is one parameter on top of the declared model:
 
-* ``datum``  dz = d: a constant offset of the sinkage datum (no physics: the CMU README leaves
-  the datum of its sinkage channel open, the wheel being assumed to start 31.5 mm above the
-  sand);
-* ``linear`` dz = a i z_c: sinkage proportional to slip, the first-order slip-sinkage law;
+* ``datum``  dz = d: a constant offset of the sinkage datum (a measurement hypothesis, not
+  soil physics: the CMU README leaves the datum of its sinkage channel open, the wheel being
+  assumed to start 31.5 mm above the sand);
 * ``lyasko`` dz = a z_c [(1 + i)/(1 - 0.5 i) - 1]: Lyasko's slip-sinkage z = z0 (1+i)/(1-0.5i)
   (J. Terramechanics 47, 2010) with its coefficient free (a = 1 is Lyasko's own law);
 * ``shear``  dz = a z_c (1 - exp(-j_r/K)): the excavated soil follows the shear the rim
   mobilises, measured by the Janosi-Hanamoto factor at the exit angle, j_r = j(theta_r) of
-  Eq. 3.19; it grows with slip and saturates once the shear is fully mobilised (Ding et al.'s
-  observation that slip sinkage follows the shear displacement).
+  Eq. 3.19; it grows with slip and saturates once the shear is fully mobilised (slip
+  sinkage as soil transport by the rim's shear displacement);
+* ``linear`` dz = a i z_c: the first-order term of a series in slip.  It names no mechanism
+  (a curve fit), so it is not among the default candidates of ``terra-ros steady``
+  (``steady.forms``); a preset may list it in ``steady.sensitivity_forms`` to show how the
+  selection would change with it.
+
+The candidate set follows that rule (a form enters if it states a mechanism or is a published
+slip-sinkage law); docs/steady.md says when the rule was written and what was known then.
 
 The forms are used by the steady-state loop (:mod:`terra_ros.core.steady`) and, through
 :class:`SlipSinkage`, by the virtual testbed: ``VirtualTestbed(cfg, effects=[...])``.
@@ -43,6 +49,7 @@ class SinkageForm:
     lower: float
     upper: float
     evidence: str
+    mechanism: str = ""
 
     def extra_sinkage_m(self, value, z_contact_m, slip, theta_f, theta_r, radius_m, K_m):
         """dz [m] at contact sinkage(s) z_c, vectorised (see the module docstring)."""
@@ -64,13 +71,18 @@ class SinkageForm:
 FORMS: dict[str, SinkageForm] = {
     f.name: f for f in (
         SinkageForm("datum", "offset_m", "m", 0.0, 0.01, -0.03, 0.03,
-                    "constant sinkage residual at every slip (datum of the sinkage channel)"),
+                    "constant sinkage residual at every slip (datum of the sinkage channel)",
+                    "measurement: the sinkage datum is a processing constant, not measured"),
         SinkageForm("linear", "a", "1", 0.0, 1.0, -1.0, 5.0,
-                    "sinkage residual growing in proportion to slip"),
+                    "sinkage residual growing in proportion to slip",
+                    "none (first-order term in slip, a curve fit)"),
         SinkageForm("lyasko", "a", "1", 0.0, 1.0, -1.0, 5.0,
-                    "sinkage residual growing faster than slip (Lyasko's law)"),
+                    "sinkage residual growing faster than slip (Lyasko's law)",
+                    "published slip-sinkage law in slip (Lyasko 2010)"),
         SinkageForm("shear", "a", "1", 0.0, 1.0, -1.0, 5.0,
-                    "sinkage residual growing with slip and saturating (shear mobilised)"),
+                    "sinkage residual growing with slip and saturating (shear mobilised)",
+                    "excavation by the rim's shear displacement, mobilised as "
+                    "Janosi-Hanamoto with the soil's own K (Eqs. 3.18, 3.19)"),
     )
 }
 

@@ -61,7 +61,9 @@ class SteadySettings:
     pressing_csv: str = ""                 # relative to the trials CSV's folder
     n_from: str = "preset"                 # preset | wheel | plates
     kphi_prior_from: str = "preset"        # preset | wheel | plates
-    forms: tuple = ("datum", "linear", "lyasko", "shear")
+    forms: tuple = ("datum", "lyasko", "shear")     # the candidates (each has a mechanism)
+    sensitivity_forms: tuple = ()          # scored in every fold for the selection-rule
+    #                                        sensitivity table only, never chosen
     sinkage_floor_m: float = 2e-5          # resolution floors of the repeat scatter
     force_floor_N: float = 0.1
     alt_radius_m: float = 0.0              # the other geometry (0: none)
@@ -113,7 +115,7 @@ def load_preset(path: str | Path) -> SteadyPreset:
             v = float(v)
         kw[k] = v
     s = SteadySettings(**kw)
-    for f in s.forms:
+    for f in s.forms + s.sensitivity_forms:
         ss.form(f)
     for k in ("n_from", "kphi_prior_from"):
         if getattr(s, k) not in ("preset", "wheel", "plates"):
@@ -506,33 +508,57 @@ def _predict(trials, wheel, fit: FitResult, settings: SteadySettings) -> dict:
     return steady_state(trials, wheel, fit.point, settings.nodes, settings.grid_points)
 
 
-def heldout_fold(trials: Trials, j: int, wheel: WheelParams, prior: Prior, scale: Scale,
-                 forms: list, nested: bool = True) -> tuple:
-    """One outer fold: hold out slip level j, choose the form on the other levels (inner
-    leave-one-level-out when there are several candidates), fit, predict level j.
+def information_criterion(fit: FitResult) -> float:
+    """AIC of a training fit: the data's chi^2 (residuals scaled by the repeat scatter) plus
+    twice the number of fitted parameters (4 soil/contact + 1 per slip-sinkage form)."""
+    return fit.data_cost + 2.0 * (4 + (1 if fit.point.form else 0))
 
-    Returns (predictions for level j's trials, chosen form, inner scores, FitResult)."""
+
+@dataclass
+class FoldCandidate:
+    """One candidate form in one outer fold, seen from the fold's training levels only."""
+
+    form: str | None
+    inner_score: float                     # inner leave-one-level-out score on the training levels
+    fit: FitResult                         # fit on all training levels
+    aic: float                             # information_criterion(fit)
+    pred: dict                             # prediction of the held-out level's trials
+
+
+def fold_candidate(trials: Trials, j: int, wheel: WheelParams, prior: Prior, scale: Scale,
+                   form: str | None, inner: bool = True) -> FoldCandidate:
+    """Outer fold j (slip level j held out) for one candidate: the inner leave-one-level-out
+    score and the fit, both on the other levels, and the fit's prediction of level j.  Level
+    j's measurements are never read before the prediction."""
     train_mask = trials.level != j
     train, test = trials.subset(train_mask), trials.subset(~train_mask)
-    scores = {}
-    if len(forms) > 1 and nested:
-        for f in forms:
-            ho = leave_one_level_out(train, wheel, prior, scale, [f], nested=False)
-            scores[f] = score(ho.pred, train, scale)
-        best = min(scores, key=scores.get)
-    else:
-        best = forms[0]
-    fit = fit_soil(train, wheel, prior, scale, best)
-    return _predict(test, wheel, fit, prior.settings), best, scores, fit
+    sc = (score(leave_one_level_out(train, wheel, prior, scale, [form]).pred, train, scale)
+          if inner else math.nan)
+    fit = fit_soil(train, wheel, prior, scale, form)
+    return FoldCandidate(form, sc, fit, information_criterion(fit),
+                         _predict(test, wheel, fit, prior.settings))
 
 
-def assemble_heldout(trials: Trials, folds: list) -> HeldOut:
-    """Gather the outer folds' results (in level order) into one :class:`HeldOut`."""
+def choose(cands: Mapping, allowed, criterion: str = "inner"):
+    """The candidate a fold picks among ``allowed``: lowest inner score (``inner``) or lowest
+    training-fold AIC (``aic``)."""
+    key = (lambda f: cands[f].inner_score) if criterion == "inner" else (lambda f: cands[f].aic)
+    return min(allowed, key=key)
+
+
+def assemble_heldout(trials: Trials, folds: list, allowed, criterion: str = "inner") -> HeldOut:
+    """Held-out predictions of a selection rule from per-fold candidates (``folds[j]`` maps
+    form -> :class:`FoldCandidate` for outer fold j)."""
     pred = {c: np.full(len(trials), np.nan) for c in CHANNELS}
-    for j, (p, _, _, _) in enumerate(folds):
+    chosen, scores, fits = [], [], []
+    for j, cands in enumerate(folds):
+        best = choose(cands, allowed, criterion) if len(allowed) > 1 else allowed[0]
         for c in CHANNELS:
-            pred[c][trials.level == j] = p[c]
-    return HeldOut(pred, [f[1] for f in folds], [f[2] for f in folds], [f[3] for f in folds])
+            pred[c][trials.level == j] = cands[best].pred[c]
+        chosen.append(best)
+        scores.append({f: cands[f].inner_score for f in allowed} if len(allowed) > 1 else {})
+        fits.append(cands[best].fit)
+    return HeldOut(pred, chosen, scores, fits)
 
 
 def leave_one_level_out(trials: Trials, wheel: WheelParams, prior: Prior, scale: Scale,
@@ -544,8 +570,11 @@ def leave_one_level_out(trials: Trials, wheel: WheelParams, prior: Prior, scale:
     fold by an inner leave-one-level-out on the training levels only, so the held-out level
     never influences the choice.
     """
-    return assemble_heldout(trials, [heldout_fold(trials, j, wheel, prior, scale, forms, nested)
-                                     for j in range(len(trials.level_slip))])
+    forms = list(forms)
+    inner = nested and len(forms) > 1
+    folds = [{f: fold_candidate(trials, j, wheel, prior, scale, f, inner) for f in forms}
+             for j in range(len(trials.level_slip))]
+    return assemble_heldout(trials, folds, forms)
 
 
 # ---------------------------------------------------------------------------------------

@@ -39,6 +39,8 @@ class LoopResult:
     window: dict
     alt: dict | None = None
     per_form_heldout: dict = field(default_factory=dict)   # form -> held-out RMS, form fixed
+    selection_sensitivity: list = field(default_factory=list)   # other selection rules
+    fold_training: dict = field(default_factory=dict)   # held-out slip -> form -> fold scores
     timings: dict = field(default_factory=dict)
 
 
@@ -101,11 +103,10 @@ def make_prior(preset: st.SteadyPreset, pressing: dict | None, wheel=None) -> st
 
 
 def _job(args):
-    """One unit of the held-out work (module level, so a worker process can run it)."""
-    kind, trials, wheel, prior, scale, forms, j = args
-    if kind == "fold":
-        return st.heldout_fold(trials, j, wheel, prior, scale, forms)
-    return st.leave_one_level_out(trials, wheel, prior, scale, forms, nested=False)
+    """One unit of the held-out work, outer fold j x one candidate (module level, so a worker
+    process can run it)."""
+    trials, wheel, prior, scale, form, j = args
+    return st.fold_candidate(trials, j, wheel, prior, scale, form)
 
 
 def _map(jobs, workers: int):
@@ -118,22 +119,43 @@ def _map(jobs, workers: int):
         return list(ex.map(_job, jobs))
 
 
-def heldout_work(trials, wheel, prior, scale, forms, workers, progress):
-    """Before (declared model held out), after (form chosen in each fold, nested) and every
-    candidate held out with its form fixed (the final selection on all levels), in parallel."""
-    cands = [None] + list(forms)
+#: the selection rules of the sensitivity table: (label, candidate set, criterion)
+def selection_rules(forms, extra) -> list:
+    main = [None] + list(forms)
+    rules = [("inner leave-one-level-out, candidates (the rule)", main, "inner"),
+             ("training-fold AIC, candidates", main, "aic")]
+    if extra:
+        wide = main + list(extra)
+        rules += [("inner leave-one-level-out, candidates + " + ", ".join(extra), wide, "inner"),
+                  ("training-fold AIC, candidates + " + ", ".join(extra), wide, "aic")]
+    return rules
+
+
+def heldout_work(trials, wheel, prior, scale, forms, workers, progress, extra=()):
+    """Every candidate (none, the preset's forms and the sensitivity-only forms) in every
+    outer fold, in parallel: its inner leave-one-level-out score and fit on the fold's
+    training levels and its prediction of the held-out level.  From these: before (the
+    declared model), after (the candidate the rule picks inside each fold), each form fixed,
+    and the selection-rule sensitivity."""
+    cands = [None] + list(forms) + [f for f in extra if f not in forms]
     L = len(trials.level_slip)
-    jobs = [("fold", trials, wheel, prior, scale, cands, j) for j in range(L)]
-    jobs += [("fixed", trials, wheel, prior, scale, [f], None) for f in cands]
+    jobs = [(trials, wheel, prior, scale, f, j) for j in range(L) for f in cands]
     w = min(workers, os.cpu_count() or 1)
-    progress(f"  {len(jobs)} jobs ({L} nested folds x {len(cands)} candidates, {len(cands)} "
-             f"fixed-form runs) on {w} process(es)")
+    progress(f"  {len(jobs)} jobs ({L} outer folds x {len(cands)} candidates, each with its "
+             f"inner leave-one-level-out) on {w} process(es)")
     out = _map(jobs, w)
-    after = st.assemble_heldout(trials, out[:L])
+    folds = [{f: out[j * len(cands) + k] for k, f in enumerate(cands)} for j in range(L)]
+    after = st.assemble_heldout(trials, folds, [None] + list(forms), "inner")
     for j, c in enumerate(after.chosen):
         progress(f"  held out slip {trials.level_slip[j]:.3f}: form chosen in the fold {_name(c)}")
-    fixed = dict(zip([_name(f) for f in cands], out[L:]))
-    return fixed["none"], after, fixed
+    fixed = {_name(f): st.assemble_heldout(trials, folds, [f]) for f in cands}
+    sens = []
+    for label, allowed, crit in selection_rules(forms, [f for f in extra if f not in forms]):
+        ho = st.assemble_heldout(trials, folds, allowed, crit)
+        sens.append({"rule": label, "criterion": crit, "candidates": [_name(f) for f in allowed],
+                     "chosen": [_name(f) for f in ho.chosen],
+                     "heldout_rms": st.rms_error(ho.pred, trials)})
+    return fixed["none"], after, fixed, sens, folds
 
 
 def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
@@ -177,11 +199,12 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
     tt["full_fits_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     progress("held out by slip level (before: declared model; after: form chosen in each fold)")
-    before, after, fixed = heldout_work(trials, cfg.wheel, prior, scale, forms, s.workers,
-                                        progress)
+    before, after, fixed, sens, folds = heldout_work(trials, cfg.wheel, prior, scale, forms,
+                                                     s.workers, progress, s.sensitivity_forms)
     tt["heldout_s"] = time.perf_counter() - t1
     # the final after-model: the same selection, on all levels
-    final_scores = {k: st.score(v.pred, trials, scale) for k, v in fixed.items()}
+    final_scores = {k: st.score(v.pred, trials, scale) for k, v in fixed.items()
+                    if k in ["none"] + forms}
     per_form = {k: st.rms_error(v.pred, trials) for k, v in fixed.items()}
     final = min(final_scores, key=final_scores.get)
     final_form = None if final == "none" else final
@@ -199,7 +222,12 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
               "predicted_before": st.window_std_prediction(trials, cfg, full_fits["none"].point, s)}
     res = LoopResult(str(trials_csv), str(preset_path), preset, trials, domain, pressing, prior,
                      scale, scatter, base, base_x, full_fits, full_pred, before, after,
-                     final_form, final_scores, prof, window, per_form_heldout=per_form)
+                     final_form, final_scores, prof, window, per_form_heldout=per_form,
+                     selection_sensitivity=sens,
+                     fold_training={f"{trials.level_slip[j]:.3f}": {
+                         _name(f): {"inner_score": c.inner_score, "training_chi2": c.fit.data_cost,
+                                    "aic": c.aic, "form_value": c.fit.point.form_value}
+                         for f, c in fc.items()} for j, fc in enumerate(folds)})
     if with_alt and s.alt_radius_m > 0 and s.alt_width_m > 0:
         t1 = time.perf_counter()
         res.alt = alternative_geometry(res, trials_csv, progress)
@@ -275,6 +303,15 @@ def summary(res: LoopResult) -> dict:
                                  for x, sc in zip(res.trials.level_slip,
                                                   res.heldout_after.inner_scores)},
         "heldout_rms_each_form_diagnostic": res.per_form_heldout,
+        "selection": {"candidates": ["none"] + list(res.preset.settings.forms),
+                      "criterion": "inner leave-one-slip-level-out on each outer fold's "
+                                   "training levels",
+                      "sensitivity_only_forms": list(res.preset.settings.sensitivity_forms),
+                      "mechanisms": {f: ss.form(f).mechanism for f in
+                                     list(res.preset.settings.forms)
+                                     + list(res.preset.settings.sensitivity_forms)}},
+        "selection_sensitivity": res.selection_sensitivity,
+        "heldout_fold_training": res.fold_training,
         "baseline_rms": res.baseline,
         "baseline_rms_extrapolated": res.baseline_extrapolated,
         "repeat_scatter": res.scatter,

@@ -185,6 +185,30 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
         a("")
     else:
         a(", ".join(f"{k}: {v}" for k, v in s["heldout_forms_chosen"].items()) + ".\n")
+    sel = s.get("selection", {})
+    if sel:
+        a("Candidates: " + ", ".join(
+            f"`{f}` ({sel['mechanisms'].get(f, 'the declared model')})" for f in sel["candidates"])
+          + (". Scored for the sensitivity below only, never chosen: " + ", ".join(
+              f"`{f}` ({sel['mechanisms'][f]})" for f in sel["sensitivity_only_forms"])
+             if sel["sensitivity_only_forms"] else "") + ".\n")
+    if s.get("selection_sensitivity"):
+        a("Sensitivity to the selection rule (every rule chooses inside each outer fold from "
+          "that fold's training levels only; the first row is the rule reported as 'after'):\n")
+        a("| rule | forms chosen (by held-out slip) | sinkage | drawbar pull |\n|---|---|---|---|")
+        for r in s["selection_sensitivity"]:
+            a(f"| {r['rule']} | {', '.join(r['chosen'])} | {_mm(r['heldout_rms']['sinkage_m'])} "
+              f"| {_n(r['heldout_rms']['drawbar_pull_N'])} |")
+        a("")
+        ft = s.get("heldout_fold_training", {})
+        if ft:
+            names = list(next(iter(ft.values())))
+            a("Per outer fold, on its training levels: chi^2 of the fit / AIC (chi^2 + 2k):\n")
+            a("| held-out slip | " + " | ".join(names) + " |\n|---|" + "---|" * len(names))
+            for k, v in ft.items():
+                a(f"| {k} | " + " | ".join(f"{v[n]['training_chi2']:.0f} / {v[n]['aic']:.0f}"
+                                            for n in names) + " |")
+            a("")
     a("Per slip level, held-out RMS error of the sinkage [mm] (before / after / interpolation):\n")
     base = st.interpolation_baseline(tr)
     a("| slip | before | after | interpolation |\n|---|---|---|---|")
