@@ -138,6 +138,8 @@ def test_wrong_peak_stress_coefficient_over_a_sweep_is_named(smooth):
     data = iw.synthetic_run(truth_cfg, [0.25, 0.5, 0.75], 5.0, rate_Hz=250.0, seed=1)
     est, (level, why) = _feed(replace(cfg, soil=_prior(cfg.soil)), data)
     bad = _meets_targets_or_says_mismatch(est, level, why, cfg.soil)
+    if bad:     # which part: a wrong theta_m biases the mean forces (innovations.py)
+        assert "biased: the mean force model" in why, why
     print(f"b1 mismatch, sweep: {level}: {why}; off: {bad}")
 
 
@@ -155,6 +157,9 @@ def test_augmented_model_declared_as_the_thesis_model(smooth):
     data = {f: getattr(blk, f) for f in Sample._fields}
     est, (level, why) = _feed(replace(cfg, soil=_prior(cfg.soil)), data)
     bad = _meets_targets_or_says_mismatch(est, level, why, cfg.soil)
+    if bad:     # which part: the added fluctuation is zero-mean, not a mean-force error
+        named = {p.split(" innovations")[0]: p for p in why.split("; ") if " innovations " in p}
+        assert "the fluctuating part" in named.get("normal force", ""), why
     om = model.oscillation_frequency(cfg)
     v, s = est.values["omega_rad_s"]
     if abs(v - om) > 2 * s:          # the thesis' omega is still in the data: same rule

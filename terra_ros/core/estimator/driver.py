@@ -42,6 +42,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from .. import model
 from ..config import TestbedConfig
 from ..samples import CHANNELS, FORCE_CHANNELS, Sample
+from .innovations import InnovationStats
 from .measurement import (DIM_BASE, ESTIMATE_UNITS, I_K, I_KPHI, I_P1, I_P2, I_PHI, I_WN,
                           Measurement, MeasurementModel, Processing, StateLayout)
 from .options import EstimatorParams
@@ -311,6 +312,7 @@ class OnlineEstimator:
         self._slip_ref: float | None = None
         self._slip_min = math.inf
         self._slip_max = -math.inf
+        self.innovations = InnovationStats()
         self._nis_avg = 1.0
         self._r_scale = 1.0
         self._last_nis = float("nan")
@@ -593,6 +595,7 @@ class OnlineEstimator:
             S = (d * ukf.Wc[:, None]).T @ d + R
             y = m.values - zp
             nis = float(y @ np.linalg.solve(S, y))
+            spread = np.sqrt(np.diag(S - R) + m.noise_std ** 2)     # declared noise, no inflation
             gated = nis > p.nis_gate
             if gated:            # a transient the model does not describe: down-weighted
                 R = R * (nis / p.nis_gate)
@@ -614,6 +617,7 @@ class OnlineEstimator:
         nch = max(len(m.channels), 1)
         self._last_nis = nis
         alpha = min(1.0, self._dt_nominal / p.nis_time_constant_s)
+        self.innovations.add(m.channels, y, spread, alpha)
         self._nis_avg += alpha * (nis / nch - self._nis_avg)
         if p.adaptive_noise:
             self._r_scale = max(1.0, min(p.max_noise_inflation,
@@ -856,6 +860,13 @@ class OnlineEstimator:
         self._estimate_cache = est
         return est
 
+    def _ripple_omega(self) -> float | None:
+        """The dynamic term's current angular frequency [rad/s] (wavenumber x rate)."""
+        blk = self._last_block
+        if not blk:
+            return None
+        return float(abs(self.ukf.x[I_WN] * blk["m"].rate))
+
     def health(self, now: float | None = None) -> tuple[str, str]:
         """('OK'|'WARN'|'ERROR', reason).  ``now``: time.monotonic() seconds (default: now)."""
         now = time.monotonic() if now is None else now
@@ -885,14 +896,17 @@ class OnlineEstimator:
             faults = (", faults " + ", ".join(f"{k}: {v}" for k, v in sorted(self.faults.items()))
                       if self.faults else "")
             return "WARN", f"rejected samples ({counts}{faults}); last: {self._last_reject_reason}"
+        which = self.innovations.describe(self._dt_nominal, self._ripple_omega())
+        which = f"; {which}" if which else ""
         if self._nis_avg > p.nis_warn:
-            return "WARN", f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+            return "WARN", (f"innovations too large (running NIS/channel {self._nis_avg:.1f})"
+                            f"{which}")
         far = self._far_from_prior()
         if far:
-            return "WARN", f"model mismatch: {far}"
+            return "WARN", f"model mismatch: {far}{which}"
         if self._r_scale > p.noise_inflation_warn:
             return "WARN", (f"model mismatch: measurement noise inflated x{self._r_scale:.0f} "
-                            f"to match the innovations")
+                            f"to match the innovations{which}")
         held = self.held()
         note = ""
         if held:
