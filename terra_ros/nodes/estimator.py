@@ -28,6 +28,7 @@ import sys
 import time
 from collections import deque
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -43,6 +44,7 @@ from ..core.config import config_from_contract_yaml
 from ..core.samples import declared_channels
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
 from . import declare_with_ranges, describe, msgs, node_main, resolve_config, usage
+from .cdr_fields import CdrError, JointReader, header_stamp_ns, stamped_doubles
 from .input_health import InputHealth, publishers_from_graph
 
 # name: (default, description[, (lo, hi) shown by `ros2 param describe`])
@@ -60,8 +62,10 @@ PARAMS = {
     "pair_window_s": (2.0, "an incomplete stamp this far behind a complete one is dropped [s]",
                       (1e-3, 3600.0)),
     "early_buffer": (20000, "samples kept while testbed/config has not arrived yet", (1, 10**7)),
-    "drain_budget": (2000, "queued measurement messages taken per executor callback",
+    "drain_budget": (2000, "queued measurement messages taken per poll (the rest: next poll)",
                      (1, 10**6)),
+    "poll_period_s": (0.01, "period of taking the queued measurement messages (steady "
+                      "clock); the executor never wakes per message [s]", (1e-4, 1.0)),
     "qos_depth": (2000, "history depth of the measurement subscriptions", (1, 100000)),
     "sinkage_absent_s": (2.0, "no wheel/sinkage while the wrench flows this long: sinkage is "
                          "not measured (CONTRACT), estimated as a state [s]", (1e-3, 3600.0)),
@@ -75,8 +79,48 @@ MSG_TYPES = (WrenchStamped, PointStamped, JointState, TwistStamped)
 _RANK = {"OK": 0, "WARN": 1, "ERROR": 2}
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 _ABSENT = object()                       # placeholder of a topic the source does not publish
-_NAN_SINKAGE = PointStamped()
-_NAN_SINKAGE.point.z = math.nan
+#: doubles after the header of WrenchStamped, PointStamped, TwistStamped (slots 0, 1, 3)
+_DOUBLES = {0: (6, "geometry_msgs/WrenchStamped"), 1: (3, "geometry_msgs/PointStamped"),
+            3: (6, "geometry_msgs/TwistStamped")}
+
+
+class _Polled(CallbackGroup):
+    """Subscriptions the executor never waits on: the node takes their queued messages
+    itself on a timer (one executor wake-up per poll instead of one per message)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _never_called(_msg) -> None:     # the executor does not take _Polled subscriptions
+    pass
+
+
+_JOINT = JointReader(msgs.WHEEL_JOINT)
+
+
+def decode_measurement(slot: int, raw: bytes, joint: JointReader = _JOINT):
+    """(stamp [ns], values) of one serialized measurement message (CONTRACT field mapping):
+    wrench (DP, Fz, T), sinkage (z,), joint states (angle, speed) of the joint 'wheel',
+    carriage (v,).  A joint-state message without that joint gives a MessageError as its
+    values (the sample is rejected with it); an unreadable message raises CdrError."""
+    if slot == 2:
+        try:
+            t, angle, speed = joint(raw)
+        except CdrError as exc:
+            return header_stamp_ns(raw), msgs.MessageError(f"{msgs.JOINT_TOPIC}: {exc}")
+        return t, (angle, speed)
+    n, what = _DOUBLES[slot]
+    t, d = stamped_doubles(raw, n, what)
+    if slot == 0:
+        return t, (d[0], d[2], d[4])          # force.x, force.z, torque.y
+    return t, (d[2],) if slot == 1 else (d[0],)      # point.z / twist.linear.x
 
 
 class EstimatorNode(Node):
@@ -136,8 +180,13 @@ class EstimatorNode(Node):
 
         depth = int(p["qos_depth"])
         self.drain_budget = int(p["drain_budget"])
-        self.subs = [self.create_subscription(typ, topic, self._make_cb(slot), depth)
-                     for slot, (typ, topic) in enumerate(zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS))]
+        # raw (serialized) messages, taken by a timer: rclpy's per-message wake-up and
+        # message construction at 4 x 1 kHz cost more than the estimator itself
+        self._polled = _Polled()
+        self.subs = [self.create_subscription(typ, topic, _never_called, depth, raw=True,
+                                              callback_group=self._polled)
+                     for typ, topic in zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS)]
+        self.n_malformed = 0
         self.create_subscription(String, msgs.CONFIG_TOPIC, self._on_config, msgs.LATCHED)
 
         def publisher(typ, topic):
@@ -159,6 +208,10 @@ class EstimatorNode(Node):
         self.create_timer(1.0 / rate, self._publish_estimate)
         self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        poll = float(p["poll_period_s"])
+        if not (poll > 0 and math.isfinite(poll)):
+            raise ValueError(f"poll_period_s must be > 0 (got {poll!r})")
+        self.create_timer(poll, self._drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
         declare_with_ranges(self, PARAMS)
         self.get_logger().info(f"estimator up: params {path or '(defaults)'}, publishing at {rate:g} Hz")
 
@@ -192,17 +245,16 @@ class EstimatorNode(Node):
             if wheel_changed:
                 self._note_reset(f"declared wheel changed ({self.config_topic})")
 
-    def _make_cb(self, slot: int):
-        def cb(msg):
-            self._on_message(slot, msg)
-            self._drain()
-        return cb
-
-    def _on_message(self, slot: int, msg) -> None:
+    def _on_message(self, slot: int, raw: bytes) -> None:
         self.n_received[slot] += 1
         now = self.last_rx[slot] = time.monotonic()
-        st = msg.header.stamp
-        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+        try:
+            stamp_ns, msg = decode_measurement(slot, raw)
+        except CdrError as exc:
+            self.n_malformed += 1
+            self._rejected(f"{msgs.MEASUREMENT_TOPICS[slot]}: undecodable message ({exc})",
+                           "malformed message")
+            return
         if slot == 0 and self._first_wrench_wall is None:
             self._first_wrench_wall = now
         if self.own_stamps:
@@ -253,13 +305,15 @@ class EstimatorNode(Node):
         self.get_logger().info("no sinkage topic: sinkage is not measured, estimated as a state")
 
     def _drain(self) -> None:
-        """Take what else is queued on the four measurement topics, one per topic in turn.
+        """Take what is queued on the four measurement topics, one per topic in turn.
 
-        The executor hands a subscription one message per wait (with a task around it);
-        at 4 x 1 kHz that, not the filter, is what limits a Python node.  Taking the
-        queued messages here (what the executor itself does, Subscription.handle.take_message)
-        keeps the topics interleaved and the backlog at zero.  ``drain_budget`` bounds one
-        call so timers and services still run.
+        Called by a steady timer every ``poll_period_s``: the executor never waits on the
+        measurement subscriptions (:class:`_Polled`), so 4 x 1 kHz messages cost one wake-up
+        per poll, not one each (with a task around it), and each message is read from its
+        serialized bytes (:mod:`.cdr_fields`) instead of being built as a Python message.
+        Taking one message per topic in turn keeps the topics interleaved; ``drain_budget``
+        bounds one call so the other timers and services still run (the rest waits in the
+        subscription's queue, ``qos_depth``, for the next poll).
         """
         budget = self.drain_budget
         while budget > 0:
@@ -284,14 +338,11 @@ class EstimatorNode(Node):
                 self.n_before_config += 1
             self.early.append((stamp_ns, parts))
             return
-        try:
-            if parts[1] is None or parts[1] is _ABSENT:       # sinkage not measured
-                vals = msgs.sample_values(parts[0], _NAN_SINKAGE, parts[2], parts[3])
-            else:
-                vals = msgs.sample_values(*parts)
-        except msgs.MessageError as exc:
-            self._rejected(str(exc), "malformed message")
+        w, s, j, c = parts
+        if isinstance(j, msgs.MessageError):
+            self._rejected(str(j), "malformed message")
             return
+        z = math.nan if (s is None or s is _ABSENT) else s[0]      # sinkage not measured
         conflict = self.input_health.check(stamp_ns, time.monotonic())
         if conflict is not None:
             self._rejected(conflict, "input conflict")
@@ -299,7 +350,8 @@ class EstimatorNode(Node):
         if self.origin_ns is None:
             self.origin_ns = stamp_ns
         try:
-            r = est.update(Sample((stamp_ns - self.origin_ns) * 1e-9, **vals))
+            r = est.update(Sample((stamp_ns - self.origin_ns) * 1e-9, z, w[0], w[1], w[2],
+                                  j[0], j[1], c[0]))
         except Exception as exc:        # a bug must not take the node down: report it
             self._rejected(f"estimator failed on this sample: {type(exc).__name__}: {exc}",
                            "estimator failure")

@@ -213,18 +213,21 @@ class StampPairer:
             while len(self.pending) > self.max_pending:
                 self._drop(next(iter(self.pending)))
         parts[slot] = msg
-        if any(p is None for p in parts):
+        if None in parts:
             return None
-        del self.pending[stamp_ns]
+        pending = self.pending
+        del pending[stamp_ns]
         if self.last_complete_ns is not None and stamp_ns < self.last_complete_ns - self.stale_ns:
             # time went backwards (a bag restarting): what is pending belongs to the old run
-            for s in [s for s in self.pending if s > stamp_ns]:
+            for s in [s for s in pending if s > stamp_ns]:
                 self._drop(s)
         self.last_complete_ns = stamp_ns
         if self.first_complete_ns is None:
             self.first_complete_ns = stamp_ns
-        for s in [s for s in self.pending if s < stamp_ns - self.stale_ns]:
-            self._drop(s)
+        if pending:
+            lim = stamp_ns - self.stale_ns
+            for s in [s for s in pending if s < lim]:
+                self._drop(s)
         return tuple(parts)
 
 

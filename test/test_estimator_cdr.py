@@ -1,0 +1,78 @@
+"""The estimator node reads its four contract messages from their serialized bytes: the
+values must be exactly those of the message objects (rclpy's own serializer)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from terra_ros.nodes import msgs  # noqa: E402
+from terra_ros.nodes.cdr_fields import CdrError  # noqa: E402
+from terra_ros.nodes.estimator import decode_measurement  # noqa: E402
+
+
+@pytest.mark.parametrize("frame", ["", "w", "wheel", "wheel_link_17"])
+def test_contract_messages_decode_like_the_message_objects(frame):
+    stamp_ns = 1_797_572_417_636_406_504
+    parts = msgs.measurement_msgs(stamp_ns, 0.0123, -3.5, 151.25, -1.75, 12.5, 0.91, 0.041)
+    for m in parts:
+        m.header.frame_id = frame
+    w, s, j, c = parts
+    got = [decode_measurement(k, serialize_message(m)) for k, m in enumerate(parts)]
+    assert [t for t, _ in got] == [stamp_ns] * 4
+    assert got[0][1] == (w.wrench.force.x, w.wrench.force.z, w.wrench.torque.y)
+    assert got[1][1] == (s.point.z,)
+    assert got[2][1] == msgs.joint_values(j)
+    assert got[3][1] == (c.twist.linear.x,)
+
+
+def test_joint_states_with_other_joints_and_nan():
+    _, _, j, _ = msgs.measurement_msgs(5_000_000_001, 0.01, 0.0, 100.0, 0.0, 1.0, 2.0, 0.1)
+    j.name = ["caster", msgs.WHEEL_JOINT]
+    j.position = [9.0, -4.25]
+    j.velocity = [8.0, math.nan]
+    j.effort = []
+    t, (angle, speed) = decode_measurement(2, serialize_message(j))
+    assert t == 5_000_000_001 and angle == -4.25 and math.isnan(speed)
+
+
+def test_a_joint_state_without_the_wheel_is_a_message_error_with_its_stamp():
+    _, _, j, _ = msgs.measurement_msgs(7_000_000_000, 0.01, 0.0, 100.0, 0.0, 1.0, 2.0, 0.1)
+    j.name = ["other"]
+    t, err = decode_measurement(2, serialize_message(j))
+    assert t == 7_000_000_000 and isinstance(err, msgs.MessageError)
+    assert "no joint named 'wheel'" in str(err)
+    j.name = [msgs.WHEEL_JOINT]
+    j.velocity = []
+    _, err = decode_measurement(2, serialize_message(j))
+    assert isinstance(err, msgs.MessageError) and "lacks position or velocity" in str(err)
+
+
+def test_truncated_messages_raise_cdr_error():
+    w = msgs.measurement_msgs(1, 0.01, 0.0, 100.0, 0.0, 1.0, 2.0, 0.1)[0]
+    raw = serialize_message(w)
+    for cut in (2, 10, len(raw) - 8):
+        with pytest.raises(CdrError):
+            decode_measurement(0, raw[:cut])
+
+
+def test_a_stream_of_joint_states_reads_each_message_at_its_own_layout():
+    """The reader keeps the first message's layout; a message with other names, counts or
+    frame must be parsed again, never read at stale offsets."""
+    from terra_ros.nodes.cdr_fields import JointReader
+    rd = JointReader(msgs.WHEEL_JOINT)
+    cases = [(["wheel"], [1.0], [2.0], "w"), (["wheel"], [3.0], [4.0], "w"),
+             (["x", "wheel"], [5.0, 6.0], [7.0, 8.0], "w"), (["wheel"], [9.0], [10.0], "wx"),
+             (["wheel", "y"], [11.0, 12.0], [13.0, 14.0], "w"), (["wheel"], [15.0], [16.0], "w")]
+    for k, (names, pos, vel, frame) in enumerate(cases):
+        _, _, j, _ = msgs.measurement_msgs(10 + k, 0.01, 0.0, 100.0, 0.0, 0.0, 0.0, 0.1)
+        j.name, j.position, j.velocity, j.header.frame_id = names, pos, vel, frame
+        i = names.index("wheel")
+        assert rd(serialize_message(j)) == (10 + k, pos[i], vel[i])
+    j.name, j.position, j.velocity = ["wheel"], [1.0], []
+    with pytest.raises(CdrError, match="lacks position or velocity"):
+        rd(serialize_message(j))
