@@ -79,6 +79,7 @@ def run_case(base, soil, prior, slip, duration, seed, axle_split=0.0, soil_chang
             marg.append(abs(w.traction_margin_N - (best - true_dp[k])) / w.traction_margin_sigma_N)
         res["margin_z"] = max(marg)
         res["comb"] = last.combination
+        res["changes"] = est.changes
         res["sink_sigma"] = np.mean([w.sinkage_sigma_m for w in last.wheels])
         res["margin_sigma"] = np.mean([w.traction_margin_sigma_N for w in last.wheels])
         out[mode] = res
@@ -101,7 +102,7 @@ def summarize(rows, mode):
           f"(posterior/prior {obs:.2f})   median sinkage sigma "
           f"{1000 * np.median([r[mode]['sink_sigma'] for r in rows]):.2f} mm, margin sigma "
           f"{np.median([r[mode]['margin_sigma'] for r in rows]):.3f} N, all four margins inside +-2 sigma "
-          f"{mcov}/{n}")
+          f"{mcov}/{n}, soil changes detected (none happened) in {sum(r[mode]['changes'] > 0 for r in rows)}/{n}")
     return k15, cov
 
 

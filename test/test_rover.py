@@ -11,7 +11,7 @@ from terra_ros.core.config import ConfigError
 from terra_ros.core.rover import ForceTable, RoverSim, grade_for_slip, sensor_streams
 from terra_ros.core.rover_config import (GRAVITY_M_S2, load_rover_config, rover_config_from_dict,
                                          rover_config_to_dict, static_loads_N)
-from terra_ros.core.rover_estimator import RoverEstimator, feed_streams
+from terra_ros.core.rover_estimator import RoverEstimator, feed_streams, posterior_linearized_update
 
 
 @pytest.fixture(scope="module")
@@ -175,3 +175,35 @@ def test_a_lasting_odometry_step_is_followed_not_rejected(climb):
     expect = 1.0 - v_late / (cfg.drive.wheel_speed_rad_s * cfg.wheel.radius_m)
     assert abs(out[-1].wheels[0].slip - expect) < 0.02, (out[-1].wheels[0].slip, expect)
     assert math.isfinite(out[-1].soil["kphi_prime"][0])
+
+
+def _ukf_1d(h, prior_mean, prior_sd):
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+    ukf = UnscentedKalmanFilter(dim_x=1, dim_z=1, dt=1.0, hx=h, fx=lambda x, dt: x,
+                                points=MerweScaledSigmaPoints(1, alpha=0.3, beta=2.0, kappa=0.0))
+    ukf.x, ukf.P, ukf.Q = np.array([prior_mean]), np.array([[prior_sd ** 2]]), np.zeros((1, 1))
+    ukf.predict()                     # the sigma points of the prediction (Q = 0: the prior)
+    return ukf
+
+
+def test_posterior_linearized_update_is_the_kalman_update_for_linear_h_and_closer_otherwise():
+    """Linear h: the Kalman update.  Curved h (z = exp(2 x), the prior N(0, 1) far from the
+    measured value): one UKF pass is far off the exact posterior (on a grid), the iterated one
+    matches its mean and sigma."""
+    lin = _ukf_1d(lambda x: 3.0 * x, 0.0, 1.0)
+    posterior_linearized_update(lin, np.array([1.5]), np.array([[0.25]]), lambda x: 3.0 * x)
+    k = 3.0 / (9.0 + 0.25)
+    assert lin.x[0] == pytest.approx(k * 1.5) and lin.P[0, 0] == pytest.approx(1 - 3.0 * k)
+    h = lambda x: np.exp(2.0 * x)  # noqa: E731
+    z, r = 4.0, 0.3 ** 2
+    grid = np.linspace(-4, 4, 20001)
+    w = np.exp(-0.5 * grid ** 2 - 0.5 * (z - np.exp(2 * grid)) ** 2 / r)
+    mean = float(np.sum(w * grid) / w.sum())
+    sd = math.sqrt(float(np.sum(w * (grid - mean) ** 2) / w.sum()))
+    one = _ukf_1d(h, 0.0, 1.0)
+    one.update(np.array([z]), R=np.array([[r]]), hx=h)
+    it = _ukf_1d(h, 0.0, 1.0)
+    passes = posterior_linearized_update(it, np.array([z]), np.array([[r]]), h, iterations=8)
+    assert abs(one.x[0] - mean) > 0.4 and math.sqrt(one.P[0, 0]) > 10 * sd     # one pass is far off
+    assert passes > 1
+    assert abs(it.x[0] - mean) < 0.01 and abs(math.sqrt(it.P[0, 0]) / sd - 1) < 0.2

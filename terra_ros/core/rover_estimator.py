@@ -65,10 +65,15 @@ class RoverEstimatorOptions:
     imu_timeout_s: float = 0.5
     odom_jump_m_s: float = 0.05
     odom_jump_samples: int = 5               # more in a row than this: a real speed change
-    change_nis: float = 4.0                  # mean NIS per channel of two updates in a row
+    #: soil change: the mean NIS per channel above the threshold in that many updates in a row
+    #: (a sharp misfit, or a milder one that lasts: without the sinkage topic the filter
+    #: absorbs part of a change and the misfit stays near 2-4)
+    change_tests: tuple = ((4.0, 2), (2.0, 4))
     change_inflation: float = 0.5            # P += this x prior covariance on a soil change
     margin_slips: tuple = (0.5, 0.7, 0.9)
     grid_points: int = 28
+    relinearize_iterations: int = 5          # posterior-linearized update: at most this many
+    relinearize_tol: float = 0.05            # ... until the mean moves < this x prior sigma
 
 
 @dataclass
@@ -182,6 +187,46 @@ class _WheelInputs:
     out_of_order: int = 0
 
 
+def posterior_linearized_update(ukf: UnscentedKalmanFilter, z, R, hx, iterations: int = 5,
+                                tol: float = 0.05) -> int:
+    """The UKF update, re-linearized about its own posterior while the mean still moves.
+
+    filterpy's update linearizes h statistically about the prediction (x-, P-).  When one
+    update moves the state far across a curved valley of h (the first updates from a prior off
+    the truth, a soil change), that linearization no longer holds where the posterior ends up,
+    and the covariance claims information h does not have there.  Iterated posterior
+    linearization (Garcia-Fernandez, Svensson, Morelande, Sarkka, IEEE Trans. Signal Process.
+    63(20), 2015): the sigma points of the current posterior (x_j, P_j) give the regression
+    h(x) ~ z_j + A (x - x_j) with residual covariance Omega = P_zz - A P_j A^T, and the
+    prediction is updated again with it and R + Omega.  Stops when the mean moved less than
+    ``tol`` x the prediction's sigma (in steady state after the first pass).  ``ukf.y`` and
+    ``ukf.S`` stay those of the first pass: the innovation of the prediction, which is what a
+    consistency (NIS) test asks about.  Returns the number of passes.
+    """
+    x0, P0 = ukf.x.copy(), ukf.P.copy()
+    sd0 = np.sqrt(np.maximum(np.diag(P0), 1e-30))
+    ukf.update(z, R=R, hx=hx)
+    x_prev, passes = x0, 1
+    while passes < iterations and not np.all(np.abs(ukf.x - x_prev) < tol * sd0):
+        xj, Pj = ukf.x.copy(), 0.5 * (ukf.P + ukf.P.T)
+        sig = ukf.points_fn.sigma_points(xj, Pj)
+        Z = np.array([hx(s) for s in sig])
+        zm = ukf.Wm @ Z
+        dX, dZ = sig - xj, Z - zm
+        Pxz = (ukf.Wc[:, None] * dX).T @ dZ
+        Pzz = (ukf.Wc[:, None] * dZ).T @ dZ
+        A = np.linalg.solve(Pj, Pxz).T
+        omega = Pzz - A @ Pj @ A.T
+        S = A @ P0 @ A.T + R + 0.5 * (omega + omega.T)
+        K = np.linalg.solve(S, A @ P0).T
+        y = z - (A @ (x0 - xj) + zm)
+        x_prev = ukf.x.copy()
+        ukf.x = x0 + K @ y
+        ukf.P = P0 - K @ S @ K.T
+        passes += 1
+    return passes
+
+
 class RoverEstimator:
     """One shared soil, four wheels; feed samples with ``add_*`` and call :meth:`step`."""
 
@@ -213,6 +258,7 @@ class RoverEstimator:
         self.updates_since_reset = 0
         self.nis_hist: list[float] = []
         self.changes = 0
+        self.passes: list[int] = []          # linearization passes of each update
         self.last: RoverEstimate | None = None
         self.slip_smooth = np.full(len(self.names), math.nan)
 
@@ -416,7 +462,8 @@ class RoverEstimator:
             zv = np.array(zs)
             noise_v, floor_v = np.array(noise), np.array(floor)
             R = np.diag(noise_v + corr * floor_v) + self._slip_noise_cov(measured, eval_slips, wheels)
-            ukf.update(zv, R=R, hx=hx)
+            self.passes.append(posterior_linearized_update(ukf, zv, R, hx, o.relinearize_iterations,
+                                                           o.relinearize_tol))
             y = ukf.y
             # the change test uses one update's worth of model error (not the widened floor):
             # a soil change is a misfit larger than the model's own
@@ -426,8 +473,8 @@ class RoverEstimator:
             self.nis_hist.append(nis)
             self.updates += 1
             self.updates_since_reset += 1
-            if (len(self.nis_hist) >= 2 and self.nis_hist[-1] > o.change_nis
-                    and self.nis_hist[-2] > o.change_nis):
+            if any(len(self.nis_hist) >= run and min(self.nis_hist[-run:]) > level
+                   for level, run in o.change_tests):
                 ukf.P = ukf.P + o.change_inflation * self.P0
                 self.updates_since_reset = 0
                 self.changes += 1
