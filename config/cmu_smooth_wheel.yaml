@@ -29,9 +29,10 @@ steady:
   kphi_prior_sd_from_pressing: true
   # candidates: forms with a stated mechanism or a published slip-sinkage law (datum: the
   # sinkage channel's datum; lyasko: Lyasko 2010; shear: excavation by the rim's shear).
-  # linear (a first-order term in slip, no mechanism) is scored for the sensitivity table only.
+  # Scored for the sensitivity table only, never chosen: linear (a first-order term in slip,
+  # no mechanism) and ding (Ding et al. 2011, n + a*slip; added after the rule was fixed).
   forms: [datum, lyasko, shear]
-  sensitivity_forms: [linear]
+  sensitivity_forms: [linear, ding]
   alt_radius_m: 0.058
   alt_width_m: 0.05
   geometry_note: "CAD rim (r 62.5 mm, b 60 mm); other: the source's model code (r 58 mm, b 50 mm)"

@@ -251,3 +251,24 @@ def test_held_out_level_never_influences_the_choice_in_its_fold(tmp_path):
     err = [np.abs(g["shear"].pred["sinkage_m"] - t.sinkage_m[t.level == j]).max()
            for t, g in zip((tr, bad), got)]
     assert err[0] < 2e-4 < 0.005 < err[1]
+
+
+def test_ding_form_softens_the_pressure_law_with_slip_only():
+    """ding: n(i) = n + a i -- no change at slip 0 or a = 0, deeper with slip for a > 0; the
+    testbed cannot take it as a depth effect (one-line ConfigError)."""
+    pre = st.load_preset(PRESET)
+    cfg, s = pre.cfg, pre.settings
+    tr, _ = st.read_trials(TRIALS, cfg.wheel, s)
+    soil = replace(cfg.soil, kphi_prime=120.0, n=1.4, phi_deg=19.0, K_m=0.025)
+
+    def sink(form, a):
+        return st.steady_state(tr, cfg.wheel, st.ModelPoint(soil, cfg.contact, form, a),
+                               s.nodes, s.grid_points)["sinkage_m"]
+
+    none, zero, soft = sink(None, 0.0), sink("ding", 0.0), sink("ding", 0.3)
+    np.testing.assert_allclose(zero, none, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(soft[tr.slip == 0], none[tr.slip == 0], rtol=0, atol=1e-12)
+    assert np.all(soft[tr.slip > 0.2] > none[tr.slip > 0.2] + 5e-4)
+    from terra_ros.core.config import ConfigError
+    with pytest.raises(ConfigError, match="exponent"):
+        ss.slip_sinkage_effects(cfg, "ding", 0.3)

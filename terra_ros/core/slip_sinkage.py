@@ -14,6 +14,9 @@ dz(i).  Each form below is one parameter on top of the declared model:
   mobilises, measured by the Janosi-Hanamoto factor at the exit angle, j_r = j(theta_r) of
   Eq. 3.19; it grows with slip and saturates once the shear is fully mobilised (slip
   sinkage as soil transport by the rim's shear displacement);
+* ``ding``   no extra depth; the pressure-sinkage exponent grows with slip, n(i) = n + a i
+  (Ding et al., J. Terramechanics 48, 2011: slip sinkage through a slip-dependent sinkage
+  exponent), so the soil under a slipping wheel is softer in Eq. 3.12;
 * ``linear`` dz = a i z_c: the first-order term of a series in slip.  It names no mechanism
   (a curve fit), so it is not among the default candidates of ``terra-ros steady``
   (``steady.forms``); a preset may list it in ``steady.sensitivity_forms`` to show how the
@@ -28,7 +31,7 @@ The forms are used by the steady-state loop (:mod:`terra_ros.core.steady`) and, 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,11 +53,14 @@ class SinkageForm:
     upper: float
     evidence: str
     mechanism: str = ""
+    kind: str = "depth"                    # depth: extra sinkage dz; exponent: n(i) = n + a i
 
     def extra_sinkage_m(self, value, z_contact_m, slip, theta_f, theta_r, radius_m, K_m):
         """dz [m] at contact sinkage(s) z_c, vectorised (see the module docstring)."""
         z = np.asarray(z_contact_m, float)
         i = max(float(slip), 0.0)
+        if self.kind == "exponent":
+            return np.zeros_like(z)
         if self.name == "datum":
             return np.full_like(z, value)
         if self.name == "linear":
@@ -66,6 +72,12 @@ class SinkageForm:
             j_r = radius_m * (tf - tr - (1.0 - i) * (np.sin(tf) - np.sin(tr)))   # Eq. 3.19
             return value * z * (1.0 - np.exp(-np.maximum(j_r, 0.0) / K_m))
         raise ConfigError(f"unknown slip-sinkage form {self.name!r}")
+
+    def soil_at_slip(self, value, soil, slip):
+        """The soil the contact sees at this slip (the ``exponent`` kind changes n)."""
+        if self.kind != "exponent":
+            return soil
+        return replace(soil, n=soil.n + value * max(float(slip), 0.0))
 
 
 FORMS: dict[str, SinkageForm] = {
@@ -83,6 +95,10 @@ FORMS: dict[str, SinkageForm] = {
                     "sinkage residual growing with slip and saturating (shear mobilised)",
                     "excavation by the rim's shear displacement, mobilised as "
                     "Janosi-Hanamoto with the soil's own K (Eqs. 3.18, 3.19)"),
+        SinkageForm("ding", "n_slope", "1", 0.0, 1.0, -1.0, 2.0,
+                    "sinkage residual growing with slip through a softer pressure law",
+                    "published slip-dependent sinkage exponent n + a i (Ding et al. 2011)",
+                    "exponent"),
     )
 }
 
@@ -91,6 +107,11 @@ def form(name: str) -> SinkageForm:
     if name not in FORMS:
         raise ConfigError(f"slip-sinkage form must be one of {sorted(FORMS)} (got {name!r})")
     return FORMS[name]
+
+
+def soil_at_slip(form_name: str | None, value: float, soil, slip):
+    """The soil the contact sees at ``slip`` under a form (only ``ding`` changes it)."""
+    return soil if form_name is None else form(form_name).soil_at_slip(value, soil, slip)
 
 
 def measured_sinkage(form_name: str | None, value: float, z_contact_m, slip, wheel, soil, contact):
@@ -143,6 +164,9 @@ def slip_sinkage_effects(cfg, form_name: str, value: float,
     ``VirtualTestbed(cfg, effects=slip_sinkage_effects(cfg, "shear", 0.64))``."""
     from .testbed import static_sinkage
 
+    if form(form_name).kind == "exponent":
+        raise ConfigError(f"slip-sinkage form {form_name!r} changes the soil's exponent, not the "
+                          "rig's depth: give the testbed soil.n = n + a*slip instead")
     zc = static_sinkage(cfg)
     dz = steady_depth(form_name, value, zc, cfg.run.slip, cfg.wheel, cfg.soil, cfg.contact)
     return [SlipSinkage(dz, settling_length_m, form_name)]

@@ -321,9 +321,10 @@ def steady_state(trials: Trials, wheel: WheelParams, mp: ModelPoint, nodes: int 
     zg = np.linspace(z_top / grid_points, z_top, grid_points)
     for j, slip in enumerate(trials.level_slip):
         sel = trials.level == j
-        fp = model.force_parts(zg, slip, wheel, mp.soil, mp.contact, nodes)
+        soil = ss.soil_at_slip(mp.form, mp.form_value, mp.soil, slip)
+        fp = model.force_parts(zg, slip, wheel, soil, mp.contact, nodes)
         fz = np.maximum.accumulate(fp.normal_force_N)          # monotone for the inversion
-        zm = ss.measured_sinkage(mp.form, mp.form_value, zg, slip, wheel, mp.soil, mp.contact)
+        zm = ss.measured_sinkage(mp.form, mp.form_value, zg, slip, wheel, soil, mp.contact)
         zm = np.maximum.accumulate(zm)
         W = trials.normal_force_N[sel]
         zc = np.interp(W, fz, zg, left=np.nan, right=np.nan)
@@ -609,8 +610,9 @@ def window_std_prediction(trials: Trials, cfg: TestbedConfig, mp: ModelPoint,
     for j, slip in enumerate(trials.level_slip):
         sel = np.nonzero(trials.level == j)[0]
         zc = st["z_contact_m"][sel]
-        fp = model.force_parts(zc, slip, cfg.wheel, mp.soil, mp.contact, settings.nodes)
-        a = model.dynamic_amplitude(zc[:, None], ang[None, :], c, slip=slip)
+        soil = ss.soil_at_slip(mp.form, mp.form_value, mp.soil, slip)
+        fp = model.force_parts(zc, slip, cfg.wheel, soil, mp.contact, settings.nodes)
+        a = model.dynamic_amplitude(zc[:, None], ang[None, :], replace(c, soil=soil), slip=slip)
         a_rms = np.sqrt(np.mean(np.asarray(a) ** 2, axis=-1))
         out["amplitude_Pa"][sel] = a_rms
         out["drawbar_pull_N"][sel] = np.abs(fp.gain_drawbar_m2) * a_rms / math.sqrt(2)

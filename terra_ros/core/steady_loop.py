@@ -119,15 +119,18 @@ def _map(jobs, workers: int):
         return list(ex.map(_job, jobs))
 
 
-#: the selection rules of the sensitivity table: (label, candidate set, criterion)
 def selection_rules(forms, extra) -> list:
+    """The rules of the sensitivity table, (label, candidate set, criterion): the preset's
+    candidates, then with each sensitivity-only form added and with all of them, each chosen
+    by the inner leave-one-level-out score and by the training-fold AIC."""
     main = [None] + list(forms)
-    rules = [("inner leave-one-level-out, candidates (the rule)", main, "inner"),
-             ("training-fold AIC, candidates", main, "aic")]
-    if extra:
-        wide = main + list(extra)
-        rules += [("inner leave-one-level-out, candidates + " + ", ".join(extra), wide, "inner"),
-                  ("training-fold AIC, candidates + " + ", ".join(extra), wide, "aic")]
+    sets = [()] + [(e,) for e in extra] + ([tuple(extra)] if len(extra) > 1 else [])
+    rules = []
+    for add in sets:
+        for crit, name in (("inner", "inner leave-one-level-out"), ("aic", "training-fold AIC")):
+            label = name + ", candidates" + ("".join(" + " + e for e in add) if add else "")
+            rules.append((label + (" (the rule)" if not add and crit == "inner" else ""),
+                          main + list(add), crit))
     return rules
 
 

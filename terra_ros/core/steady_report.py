@@ -127,6 +127,20 @@ def figure_pressing(res: LoopResult, path: Path) -> None:
     plt.close(fig)
 
 
+def _targets(after: dict, before: dict, base: dict, scatter: dict) -> list:
+    """The issue's four held-out targets: (name, met, figures)."""
+    zb, za = before["sinkage_m"], after["sinkage_m"]
+    return [
+        ("sinkage after <= 0.5 x before", za <= 0.5 * zb, f"{za / zb:.2f} x"),
+        ("sinkage after <= 3 x repeat scatter", za <= 3 * scatter["sinkage_m"],
+         f"{za * 1e3:.2f} vs {3 * scatter['sinkage_m'] * 1e3:.2f} mm"),
+        ("drawbar pull not worse", after["drawbar_pull_N"] <= before["drawbar_pull_N"],
+         f"{after['drawbar_pull_N']:.2f} vs {before['drawbar_pull_N']:.2f} N"),
+        ("after beats the interpolation on sinkage", za < base["sinkage_m"],
+         f"{za * 1e3:.2f} vs {base['sinkage_m'] * 1e3:.2f} mm"),
+    ]
+
+
 def _mm(x):
     return "–" if x is None or not math.isfinite(x) else f"{x * 1e3:.2f} mm"
 
@@ -159,20 +173,16 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     bx = s["baseline_rms_extrapolated"]
     a(f"| interpolation, linear extrapolation beyond the ends | {_mm(bx['sinkage_m'])} | {_n(bx['drawbar_pull_N'])} | {_n(bx['normal_force_N'])} |")
     a(f"| repeat scatter (pooled std of the repeats) | {_mm(rs['sinkage_m'])} | {_n(rs['drawbar_pull_N'])} | {_n(rs['normal_force_N'])} |\n")
-    zb, za = h["before"]["sinkage_m"], h["after"]["sinkage_m"]
-    checks = [
-        ("sinkage after <= 0.5 x before", za <= 0.5 * zb, f"{za / zb:.2f} x"),
-        ("sinkage after <= 3 x repeat scatter", za <= 3 * rs["sinkage_m"],
-         f"{za * 1e3:.2f} vs {3 * rs['sinkage_m'] * 1e3:.2f} mm"),
-        ("drawbar pull not worse", h["after"]["drawbar_pull_N"] <= h["before"]["drawbar_pull_N"],
-         f"{h['after']['drawbar_pull_N']:.2f} vs {h['before']['drawbar_pull_N']:.2f} N"),
-        ("after beats the interpolation on sinkage", za < b["sinkage_m"],
-         f"{za * 1e3:.2f} vs {b['sinkage_m'] * 1e3:.2f} mm"),
-    ]
     a("| target | verdict | figures |\n|---|---|---|")
-    for name, ok, fig in checks:
+    for name, ok, fig in _targets(h["after"], h["before"], b, rs):
         a(f"| {name} | {'MET' if ok else 'NOT MET'} | {fig} |")
     a("")
+    others = s.get("selection_sensitivity", [])[1:]
+    if others:
+        full = sum(all(ok for _, ok, _ in _targets(r["heldout_rms"], h["before"], b, rs))
+                   for r in others)
+        a(f"These verdicts hold for the preset's selection rule only: {full} of the "
+          f"{len(others)} other rules in the sensitivity table below meet all four.\n")
     a("Forms chosen inside the folds (held-out slip: form), with the inner scores on the "
       "fold's training levels (mean squared scaled error, lowest wins):\n")
     names = list(next(iter(s["heldout_inner_scores"].values()), {}))
@@ -195,10 +205,13 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     if s.get("selection_sensitivity"):
         a("Sensitivity to the selection rule (every rule chooses inside each outer fold from "
           "that fold's training levels only; the first row is the rule reported as 'after'):\n")
-        a("| rule | forms chosen (by held-out slip) | sinkage | drawbar pull |\n|---|---|---|---|")
+        a("| rule | forms chosen (by held-out slip) | sinkage | drawbar pull | targets met |\n"
+          "|---|---|---|---|---|")
         for r in s["selection_sensitivity"]:
+            met = _targets(r["heldout_rms"], h["before"], b, rs)
             a(f"| {r['rule']} | {', '.join(r['chosen'])} | {_mm(r['heldout_rms']['sinkage_m'])} "
-              f"| {_n(r['heldout_rms']['drawbar_pull_N'])} |")
+              f"| {_n(r['heldout_rms']['drawbar_pull_N'])} | {sum(ok for _, ok, _ in met)} of "
+              f"{len(met)} |")
         a("")
         ft = s.get("heldout_fold_training", {})
         if ft:
