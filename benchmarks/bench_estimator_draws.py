@@ -16,6 +16,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -66,8 +67,11 @@ def main(argv=None):
     ap.add_argument("--old", action="store_true", help="also run the pre-issue-9 estimator")
     ap.add_argument("--no-eta", action="store_true", help="eta not a state (carried at 0.85)")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--params", metavar="FILE", help="estimator parameters YAML (default: built-in)")
     args = ap.parse_args(argv)
-    params = EstimatorParams(estimate_eta=False) if args.no_eta else None
+    params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
+    if args.no_eta:
+        params = replace(params, estimate_eta=False)
     rng = np.random.default_rng(args.seed)
     draws = [synth.draw_source(rng) for _ in range(args.draws)]
     tol = 0.10 if args.mode == "all" else 0.15

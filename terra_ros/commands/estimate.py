@@ -1,8 +1,16 @@
 """`terra-ros estimate BAG`: run the online estimator over a contract bag, without DDS.
 
 The same :class:`terra_ros.core.estimator.OnlineEstimator` the ROS node wraps, fed from the
-bag's arrays (:func:`terra_ros.core.bagio.read_bag`).  Estimation reads the measurement
-topics and /testbed/config only; /sim/ ground truth is used for the plot (engineer's eyes).
+bag's arrays.  Estimation reads the measurement topics and /testbed/config only; /sim/ ground
+truth is used for the plot (engineer's eyes).
+
+Streaming: without ``--plot`` the bag is read MCAP chunk by chunk
+(:class:`terra_ros.core.bagio.BagStream`) and fed to the estimator as it is read
+(:class:`terra_ros.core.estimator.ArrayFeed`, the same spans as the whole-array path, so the
+same numbers), so memory does not grow with the bag's length; ``--csv`` rows are written as
+they come.  A bag the stream does not take exactly as :func:`read_bag` would (stamps to pair,
+sort or resample, truncation, a channel NaN at the start but not throughout) is read whole
+with :func:`read_bag` instead, which handles it or names the problem in one line.
 """
 from __future__ import annotations
 
@@ -34,6 +42,8 @@ def add_parser(sub):
     p.add_argument("--wheel", metavar="NS", help="the wheel to estimate in a bag of several "
                    "wheels (e.g. /fl; default: every wheel in turn, --csv/--plot names get "
                    "the wheel as a suffix)")
+    p.add_argument("--no-stream", action="store_true",
+                   help="read the whole bag into memory first (the path --plot uses)")
     return p
 
 
@@ -125,7 +135,12 @@ def run_one(args) -> int:
         if path:
             check_output_file(path, option, args.force)
     params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
-    bag = read_bag(args.bag, wheel=getattr(args, "wheel", None))
+    wheel = getattr(args, "wheel", None)
+    if not args.plot and not getattr(args, "no_stream", False):
+        out = _run_streamed(args, params)
+        if out is not None:
+            return _report(args, *out)
+    bag = read_bag(args.bag, wheel=wheel)
     if len(bag) < 2:
         raise CommandError(f"{args.bag}: the bag holds {len(bag)} samples, nothing to estimate")
     block_n = max(1, int(round(bag.config.run.sample_rate_Hz / params.update_rate_Hz)))
@@ -150,29 +165,111 @@ def run_one(args) -> int:
                            "out of order, or outside the model's domain)")
     duration = float(bag.t_s[-1] - bag.t_s[0])
     rtf = duration / wall if wall > 0 else float("inf")
-    est = holder[0]
+    if args.csv:
+        try:
+            write_csv(history, args.csv)
+        except (OSError, ValueError) as exc:
+            raise CommandError(f"cannot write the output: {exc}") from None
+    if args.plot:
+        try:
+            plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag),
+                         t0=float(bag.t_s[0]))
+        except (OSError, ValueError) as exc:
+            raise CommandError(f"cannot write the output: {exc}") from None
+    return _report(args, final, holder[0], duration, rtf, len(bag), list(bag.diagnostics))
+
+
+def _run_streamed(args, params):
+    """The bag read and estimated chunk by chunk; None when it must be read whole instead."""
+    import os
+    import tempfile
+
+    from ..cli import CommandError
+    from ..core.bagio import BagStream, NotStreamable
+    from ..core.estimator import ArrayFeed, measured_channels
+    from ..core.samples import CHANNELS, SAMPLE_FIELDS
+
+    try:
+        stream = BagStream(args.bag, wheel=getattr(args, "wheel", None))
+    except NotStreamable:
+        return None
+    block_n = None
+    feed = None
+    csv_tmp = None
+    progress = _Progress(not args.no_progress)
+    t0 = time.perf_counter()
+    try:
+        for chunk in stream:
+            if feed is None:
+                cfg = stream.config
+                block_n = max(1, int(round(cfg.run.sample_rate_Hz / params.update_rate_Hz)))
+                if stream.expected_samples < max(2, block_n):
+                    return None             # too short: the whole-bag path says so
+                try:
+                    channels = declared_channels(yaml.safe_load(stream.config_yaml))
+                    measured = measured_channels(chunk, channels)
+                except (ValueError, yaml.YAMLError):
+                    return None             # refused: the whole-bag path names why
+                on_est = None
+                if args.csv:
+                    fd, csv_tmp = tempfile.mkstemp(prefix=".estimate_", suffix=".csv",
+                                                   dir=os.path.dirname(os.path.abspath(args.csv)))
+                    csv_fh = os.fdopen(fd, "w", newline="")
+                    writer = _CsvRows(csv_fh)
+                    on_est = writer.row
+                feed = ArrayFeed(cfg, measured, params, channels=channels, progress=progress,
+                                 keep_history=False, on_estimate=on_est,
+                                 total=stream.expected_samples)
+                first = measured
+            feed.feed([chunk[f] for f in SAMPLE_FIELDS])
+        if feed is None:
+            return None
+        final, _ = feed.finish()
+        # a channel NaN in the first chunk but finite later is measured for the whole-bag
+        # path (CONTRACT "Channels not measured"): then read it whole
+        if channels is None and first != tuple(ch for ch in CHANNELS
+                                               if stream.nonfinite[ch] < stream.samples):
+            return None
+    except NotStreamable:
+        return None
+    finally:
+        if csv_tmp is not None:
+            csv_fh.close()
+            if sys.exc_info()[0] is not None and os.path.exists(csv_tmp):
+                os.unlink(csv_tmp)
+    wall = time.perf_counter() - t0
+    if csv_tmp is not None:
+        if final is None or not os.path.exists(csv_tmp):
+            if os.path.exists(csv_tmp):
+                os.unlink(csv_tmp)
+        else:
+            try:
+                os.replace(csv_tmp, args.csv)
+            except OSError as exc:
+                raise CommandError(f"cannot write the output: {exc}") from None
+    if final is None:
+        raise CommandError(f"{args.bag}: no sample was usable (all rejected: non-finite, "
+                           "out of order, or outside the model's domain)")
+    duration = float(stream.last_t_s - stream.first_t_s)
+    rtf = duration / wall if wall > 0 else float("inf")
+    return final, feed.est, duration, rtf, stream.samples, list(stream.diagnostics)
+
+
+def _report(args, final, est, duration: float, rtf: float, samples: int, diagnostics) -> int:
     level, reason = est.health(now=est._last_sample_wall)
     out = {"estimates": {n: {"value": final.values[n][0], "std": final.values[n][1],
                              "unit": ESTIMATE_UNITS[n],
                              "observability": final.observability.get(n)}
                          for n in NAMES if n in final.values},
-           "duration_s": duration, "realtime_factor": rtf, "samples": len(bag),
-           "held": list(final.held), "t_s": final.t_s, "diagnostics": list(bag.diagnostics),
+           "duration_s": duration, "realtime_factor": rtf, "samples": samples,
+           "held": list(final.held), "t_s": final.t_s, "diagnostics": list(diagnostics),
            "health": {"level": level, "message": reason, "soil_changes": est.soil_changes,
                       "channel_faults": dict(est.faults)},
            "channels": list(final.channels), "not_measured": list(final.not_measured)}
-    try:
-        if args.csv:
-            write_csv(history, args.csv)
-        if args.plot:
-            plot_history(history, args.plot, truth=_truth(bag), title=str(args.bag),
-                         t0=float(bag.t_s[0]))
-    except (OSError, ValueError) as exc:
-        raise CommandError(f"cannot write the output: {exc}") from None
     if args.json:    # strict JSON: an undefined number is null, never NaN
         print(json.dumps(_strict(out), allow_nan=False))
     else:
-        print(f"{args.bag}: {len(bag)} samples, {duration:.2f} s, "
+        print(f"{args.bag}: {samples} samples, {duration:.2f} s, "
               f"estimated at {rtf:.0f}x real time")
         for n, e in out["estimates"].items():
             ob = e["observability"]
@@ -184,7 +281,7 @@ def run_one(args) -> int:
         if final.held:
             print(f"  held near prior (not separable at the slips in this bag): "
                   f"{', '.join(final.held)}")
-        for line in bag.diagnostics:
+        for line in diagnostics:
             print(f"diagnostic: {line}")
         if args.csv:
             print(f"csv: {args.csv}")
@@ -204,16 +301,26 @@ def _strict(obj):
     return obj
 
 
+class _CsvRows:
+    """The estimate history as CSV rows, written as the estimates come (streamed bags)."""
+
+    def __init__(self, fh):
+        self.w = csv.writer(fh)
+        self.w.writerow(["t_s"] + [f"{n}{suffix}" for n in NAMES for suffix in ("", "_std")])
+
+    def row(self, e) -> None:
+        row = [f"{e.t_s:.6f}"]
+        for n in NAMES:
+            v, s = e.values.get(n, (math.nan, math.nan))
+            row += [repr(float(v)), repr(float(s))]
+        self.w.writerow(row)
+
+
 def write_csv(history, path) -> None:
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t_s"] + [f"{n}{suffix}" for n in NAMES for suffix in ("", "_std")])
+        rows = _CsvRows(fh)
         for e in history:
-            row = [f"{e.t_s:.6f}"]
-            for n in NAMES:
-                v, s = e.values.get(n, (math.nan, math.nan))
-                row += [repr(float(v)), repr(float(s))]
-            w.writerow(row)
+            rows.row(e)
 
 
 def _truth(bag) -> dict:

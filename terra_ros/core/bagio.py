@@ -1228,3 +1228,215 @@ def read_metadata(path) -> dict:
 def bag_size_bytes(path) -> int:
     return sum(f.stat().st_size for f in Path(path).iterdir() if f.is_file())
 
+
+
+# ---------------------------------------------------------------------------------------
+# streaming reader (memory independent of the bag's length)
+# ---------------------------------------------------------------------------------------
+class NotStreamable(Exception):
+    """The bag is not one the streaming reader handles exactly as :func:`read_bag` does
+    (not a plain single-file MCAP, stamps that need pairing, sorting or resampling, a
+    truncated or corrupt file...): read it with :func:`read_bag`, which handles it or names
+    the problem."""
+
+
+class BagStream:
+    """A contract bag read MCAP chunk by MCAP chunk: the samples of :func:`read_bag` in order,
+    a few thousand at a time, with the bag's memory never all held at once.
+
+    For well-formed bags only: every measurement topic carries the same stamps in the same
+    increasing order (the project's writer, a testbed logging one sample per message set).
+    Anything else raises :class:`NotStreamable` (from the constructor or while iterating;
+    counts against metadata.yaml, chunk CRCs and the DataEnd record are checked at the end)
+    and the caller reads the bag with :func:`read_bag` instead, so the strict handling of
+    truncated or odd bags stays that of :func:`read_bag`.  After iterating,
+    :attr:`diagnostics` holds what :func:`read_bag` would report and :attr:`samples` the count.
+    """
+
+    def __init__(self, path, *, sim: bool = False, wheel: str | None = None):
+        p = self.path = _check_path(path)
+        try:
+            prefix = _choose_wheel(p, wheel)
+            meta = yaml.load((p / "metadata.yaml").read_text(), Loader=_YAML_LOADER)
+            meta = meta["rosbag2_bagfile_information"]
+            files = meta["relative_file_paths"]
+            types, counts = {}, {}
+            for t in meta["topics_with_message_count"]:
+                tm = t["topic_metadata"]
+                if tm["name"] in types or tm.get("serialization_format") != "cdr":
+                    raise NotStreamable("topic listed twice or not CDR")
+                types[tm["name"]] = tm["type"]
+                counts[tm["name"]] = int(t["message_count"])
+        except NotStreamable:
+            raise
+        except Exception as exc:
+            raise NotStreamable(f"metadata: {_one_line(exc)}") from None
+        if meta.get("storage_identifier") != "mcap" or meta.get("compression_mode") or len(files) != 1:
+            raise NotStreamable("not a single uncompressed-file MCAP bag")
+        # root names (/wheel/wrench) below; the file's are prefix + root (a wheel's namespace)
+        types = {t[len(prefix):]: v for t, v in types.items() if t.startswith(prefix + "/")}
+        counts = {t[len(prefix):]: v for t, v in counts.items() if t.startswith(prefix + "/")}
+        self.prefix = prefix
+        for t, want in CONTRACT_TOPICS.items():
+            if types.get(t) != want and not (t in OPTIONAL_TOPICS and t not in types):
+                raise NotStreamable(f"topic {t} missing or of another type")
+        self.measurement = [t for t in MEASUREMENT_TOPICS if t in types]
+        self.absent = [t for t in MEASUREMENT_TOPICS if t not in types]
+        wanted = self.measurement + [CONFIG] + ([SIM_TRUTH] if sim and types.get(SIM_TRUTH)
+                                                 == SIM_TOPICS[SIM_TRUTH] else [])
+        if any(counts[t] == 0 for t in self.measurement + [CONFIG]):
+            raise NotStreamable("a required topic has no messages")
+        self._types, self._counts, self._wanted = types, counts, wanted
+        self.expected_samples = counts[WRENCH]
+        self._file = p / files[0]
+        self.config: TestbedConfig | None = None
+        self.config_yaml: str | None = None
+        self.truth: dict | None = None
+        self.diagnostics: list[str] = []
+        self.samples = 0
+        self.nonfinite: dict[str, int] = {}
+        self.first_t_s: float | None = None
+        self.last_t_s: float | None = None
+
+    def _records(self, f, size: int):
+        """Top-level records of the file: the messages inside each chunk, per chunk."""
+        from binascii import crc32
+        u16, u64 = struct.Struct("<H").unpack_from, struct.Struct("<Q").unpack_from
+        f.seek(0)
+        if f.read(8) != _MCAP_MAGIC:
+            raise NotStreamable("no MCAP magic")
+        f.seek(size - 8)
+        if f.read(8) != _MCAP_MAGIC:
+            raise NotStreamable("no MCAP magic at the end (truncated)")
+        pos = 8
+        schema_names: dict[int, str] = {}
+        chan_topic: dict[int, str] = {}
+
+        def string(b, o):
+            (n,) = struct.unpack_from("<I", b, o)
+            return b[o + 4:o + 4 + n].decode(), o + 4 + n
+
+        def inner(b, start, end, out):
+            while start < end:
+                op = b[start]
+                (ln,) = u64(b, start + 1)
+                body, nxt = start + 9, start + 9 + ln
+                if nxt > end:
+                    raise NotStreamable("record beyond its chunk")
+                if op == 0x05:
+                    topic = chan_topic.get(u16(b, body)[0])
+                    if topic is not None:
+                        out[topic].append(b[body + 22:nxt])
+                elif op == 0x03:
+                    (sid,) = u16(b, body)
+                    schema_names[sid], _ = string(b, body + 2)
+                elif op == 0x04:
+                    cid, sid = u16(b, body)[0], u16(b, body + 2)[0]
+                    topic, o = string(b, body + 4)
+                    enc, _ = string(b, o)
+                    root = topic[len(self.prefix):] if topic.startswith(self.prefix + "/") else None
+                    if root in self._wanted:
+                        if enc != "cdr" or schema_names.get(sid) != self._types[root]:
+                            raise NotStreamable(f"{topic}: unexpected channel")
+                        chan_topic[cid] = root
+                start = nxt
+
+        while pos + 9 <= size - 8:
+            f.seek(pos)
+            head = f.read(9)
+            op = head[0]
+            (ln,) = u64(head, 1)
+            if pos + 9 + ln > size - 8:
+                raise NotStreamable("record beyond the end of the file (truncated)")
+            body = f.read(ln)
+            out = {t: [] for t in self._wanted}
+            if op == 0x06:
+                usize, crc, recs = _chunk(body, 0)
+                if recs is None or len(recs) != usize or (crc and crc32(recs) != crc):
+                    raise NotStreamable("chunk unreadable or its CRC does not match")
+                inner(recs, 0, len(recs), out)
+            elif op == 0x0F:
+                return
+            else:
+                inner(head + body, 0, 9 + ln, out)
+            if any(out.values()):
+                yield out
+            pos += 9 + ln
+        raise NotStreamable("no DataEnd record (truncated)")
+
+    def __iter__(self) -> Iterator[dict]:
+        """Dicts of arrays (``stamp_ns``, ``t_s`` and the measurement fields), in order."""
+        seen = {t: 0 for t in self._wanted}
+        pend_stamps = {t: [] for t in self.measurement}
+        pend_vals = {t: [] for t in self.measurement}
+        bad = self.nonfinite = {name: 0 for name in MEASUREMENT_FIELDS}
+        last_ns = None
+        size = self._file.stat().st_size
+        with open(self._file, "rb") as f:
+            for out in self._records(f, size):
+                for t, raws in out.items():
+                    seen[t] += len(raws)
+                if out[CONFIG] and self.config is None:
+                    self.config_yaml = _read_string(out[CONFIG][0], CONFIG)
+                    try:
+                        self.config = config_from_contract_yaml(self.config_yaml)
+                    except ConfigError as exc:
+                        raise NotStreamable(_one_line(exc)) from None
+                if out.get(SIM_TRUTH) and self.truth is None:
+                    try:
+                        self.truth = yaml.safe_load(_read_string(out[SIM_TRUTH][0], SIM_TRUTH))
+                    except yaml.YAMLError:
+                        self.truth = None
+                for t in self.measurement:
+                    if out[t]:
+                        try:
+                            st, vals = _decode_topic(t, MEASUREMENT_TOPICS[t], out[t])
+                        except Exception as exc:
+                            raise NotStreamable(f"{t}: {_one_line(exc)}") from None
+                        pend_stamps[t].append(st)
+                        pend_vals[t].append(vals)
+                n = min(sum(len(s) for s in pend_stamps[t]) for t in self.measurement)
+                if n == 0:
+                    continue
+                if self.config is None:
+                    raise NotStreamable(f"samples before the first {CONFIG} message")
+                cols: dict = {}
+                stamps = None
+                for t in self.measurement:
+                    st = np.concatenate(pend_stamps[t])
+                    vals = {k: np.concatenate([v[k] for v in pend_vals[t]]) for k in pend_vals[t][0]}
+                    if stamps is None:
+                        stamps = st[:n]
+                        if np.any(np.diff(stamps) <= 0) or (last_ns is not None and stamps[0] <= last_ns):
+                            raise NotStreamable("stamps out of order or duplicated")
+                    elif not np.array_equal(st[:n], stamps):
+                        raise NotStreamable("topics without one common stamp per sample")
+                    pend_stamps[t] = [st[n:]] if len(st) > n else []
+                    pend_vals[t] = [{k: v[n:] for k, v in vals.items()}] if len(st) > n else []
+                    cols.update({k: v[:n] for k, v in vals.items()})
+                for t in self.absent:
+                    cols["sinkage_m"] = np.full(n, np.nan)
+                last_ns = int(stamps[-1])
+                t_s = stamps * 1e-9
+                if self.first_t_s is None:
+                    self.first_t_s = t_s[0]
+                self.last_t_s = t_s[-1]
+                self.samples += n
+                for name in MEASUREMENT_FIELDS:
+                    bad[name] += int(np.count_nonzero(~np.isfinite(cols[name])))
+                yield {"stamp_ns": stamps, "t_s": t_s, **cols}
+        if any(s for s in pend_stamps.values()):
+            raise NotStreamable("messages without a matching stamp on the other topics")
+        for t in self._wanted:
+            if seen[t] != self._counts[t]:
+                raise NotStreamable(f"{t}: {seen[t]} of {self._counts[t]} messages")
+        if self.config is None:
+            raise NotStreamable(f"no message on {CONFIG}")
+        diagnostics = [f"sinkage_m: not measured (no {t} topic)" for t in self.absent]
+        for name in MEASUREMENT_FIELDS:
+            if bad[name] == self.samples and name in _samples.CHANNELS:
+                if not any(d.startswith(name + ": not measured") for d in diagnostics):
+                    diagnostics.append(f"{name}: not measured (NaN in every message)")
+            elif bad[name]:
+                diagnostics.append(f"{name}: {bad[name]} non-finite values")
+        self.diagnostics = diagnostics

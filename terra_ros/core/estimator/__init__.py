@@ -19,7 +19,7 @@ from .driver import (MEAS_CHANNELS, Estimate, OnlineEstimator, SourceError, Upda
                      check_channels)
 from .measurement import (ESTIMATE_NAMES, ESTIMATE_UNITS, Measurement, MeasurementModel,
                           Processing, StateLayout, soil_forces)
-from .offline import estimate_arrays, measured_channels, observability, simulate_slip_sweep
+from .offline import ArrayFeed, estimate_arrays, measured_channels, observability, simulate_slip_sweep
 from .options import GROUPS, EstimatorParams
 
 _Processing = Processing          # earlier private name, still importable
@@ -27,5 +27,5 @@ _Processing = Processing          # earlier private name, still importable
 __all__ = ["CHANNELS", "FORCE_CHANNELS", "MEAS_CHANNELS", "Sample", "Estimate", "OnlineEstimator",
            "SourceError", "UpdateResult", "check_channels", "ESTIMATE_NAMES", "ESTIMATE_UNITS",
            "Measurement", "MeasurementModel", "Processing", "StateLayout", "soil_forces",
-           "estimate_arrays", "measured_channels", "observability", "simulate_slip_sweep",
+           "ArrayFeed", "estimate_arrays", "measured_channels", "observability", "simulate_slip_sweep",
            "GROUPS", "EstimatorParams"]

@@ -40,43 +40,101 @@ def estimate_arrays(declared_cfg: TestbedConfig, arrays_like, params: EstimatorP
     ``estimator_out``: a list that receives the estimator (for its health).
     """
     measured = measured_channels(arrays_like, channels)
-    est = OnlineEstimator(declared_cfg, params, channels=channels, measured=measured)
+    feed = ArrayFeed(declared_cfg, measured, params, channels=channels, progress=progress,
+                     history_rate_Hz=history_rate_Hz)
     if estimator_out is not None:
-        estimator_out.append(est)
+        estimator_out.append(feed.est)
     arrays = [_get(arrays_like, f) for f in SAMPLE_FIELDS]
-    n = len(arrays[0])
-    history: list[Estimate] = []
-    state = {"next_t": -math.inf}
-    step = 1.0 / history_rate_Hz
+    feed.total = len(arrays[0])
+    feed.feed(arrays)
+    return feed.finish()
 
-    def keep(t):
-        nt = state["next_t"]
+
+class ArrayFeed:
+    """:func:`estimate_arrays` fed piece by piece (a bag read chunk by chunk): the data are
+    cut into the same spans whatever the pieces, so the numbers are the same as one call on
+    the whole arrays.  Memory: one span (``block_n * 250`` samples) plus one piece.
+
+    ``measured``: the channels the source measures (:func:`measured_channels`).
+    ``on_estimate(Estimate)``: called once per 1/``history_rate_Hz`` of data; with
+    ``keep_history`` the estimates are also kept (:meth:`finish` returns them).  With neither,
+    no intermediate estimate is formed at all (the filter's result does not depend on it).
+    """
+
+    def __init__(self, declared_cfg: TestbedConfig, measured, params: EstimatorParams | None = None,
+                 channels=None, progress: Callable[[int, int], None] | None = None,
+                 history_rate_Hz: float = 10.0, on_estimate=None, keep_history: bool = True,
+                 total: int | None = None):
+        self.est = OnlineEstimator(declared_cfg, params, channels=channels, measured=measured)
+        self.span = max(self.est.block_n * 250, 1)
+        self.progress = progress
+        self.total = total
+        self.history: list[Estimate] = []
+        self._keep = keep_history
+        self._on_estimate = on_estimate
+        self._want = keep_history or on_estimate is not None
+        self._next_t = -math.inf
+        self._step = 1.0 / history_rate_Hz
+        self._buf: list[list[np.ndarray]] = []
+        self._nbuf = 0
+        self.done = 0
+
+    def _keep_estimate(self, t) -> None:
+        nt = self._next_t
         if t >= nt - 1e-9:
-            history.append(est.estimate())
-            state["next_t"] = nt + step if t < nt + step else t + step
+            self._next_t = nt + self._step if t < nt + self._step else t + self._step
+            if self._want:
+                e = self.est.estimate()
+                if self._keep:
+                    self.history.append(e)
+                if self._on_estimate is not None:
+                    self._on_estimate(e)
 
-    # clean spans go through the vectorised block path; anything the per-sample path would
-    # reject, reset on or re-open for (NaN, order, gaps, domain) goes sample by sample
-    span = max(est.block_n * 250, 1)
-    i = 0
-    while i < n:
-        j = min(n, i + span)
-        cols = [a[i:j] for a in arrays]
+    def feed(self, cols) -> None:
+        """The next samples: arrays in ``SAMPLE_FIELDS`` order."""
+        cols = [np.asarray(c, float) for c in cols]
+        if not len(cols[0]):
+            return
+        self._buf.append(cols)
+        self._nbuf += len(cols[0])
+        while self._nbuf >= self.span:
+            self._span(self._take(self.span))
+
+    def _take(self, n: int) -> list[np.ndarray]:
+        parts = self._buf if len(self._buf) > 1 else None
+        joined = ([np.concatenate([b[k] for b in parts]) for k in range(len(SAMPLE_FIELDS))]
+                  if parts else self._buf[0])
+        out = [c[:n] for c in joined]
+        rest = [c[n:] for c in joined]
+        self._nbuf -= n
+        self._buf = [rest] if self._nbuf else []
+        return out
+
+    def finish(self):
+        """Process what is left; ``(final Estimate or None, history)``."""
+        if self._nbuf:
+            self._span(self._take(self._nbuf))
+        return self.est.estimate(), self.history
+
+    def _span(self, cols) -> None:
+        # clean spans go through the vectorised block path; anything the per-sample path would
+        # reject, reset on or re-open for (NaN, order, gaps, domain) goes sample by sample
+        est = self.est
+        n = len(cols[0])
         if est.clean_span(cols):
-            est.feed_clean(cols, keep)
+            est.feed_clean(cols, self._keep_estimate)
         else:
             lists = [c.tolist() for c in cols]
             ingest = est._ingest
-            for k in range(j - i):
+            for k in range(n):
                 r = ingest(*(c[k] for c in lists))
                 if r.reset:
-                    state["next_t"] = -math.inf
+                    self._next_t = -math.inf
                 if r.new_estimate:
-                    keep(est._last_block["t"])
-        if progress is not None:
-            progress(j, n)
-        i = j
-    return est.estimate(), history
+                    self._keep_estimate(est._last_block["t"])
+        self.done += n
+        if self.progress is not None:
+            self.progress(self.done, self.total if self.total is not None else self.done)
 
 
 def simulate_slip_sweep(cfg: TestbedConfig, slips, segment_s: float, seed: int | None = 0,

@@ -1,0 +1,103 @@
+"""`terra-ros estimate` streams the bag (issue 13 item 5): bagio.BagStream reads it MCAP chunk
+by MCAP chunk, estimator.ArrayFeed takes the pieces; the result must be the one of the
+whole-bag path (read_bag + estimate_arrays), and odd bags must still get read_bag's handling."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terra_ros.cli import main
+from terra_ros.core import bagio
+from terra_ros.core.estimator import ArrayFeed, estimate_arrays, measured_channels
+from terra_ros.core.samples import SAMPLE_FIELDS
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = ("smooth_W15_i050", "g16x10_W48_i035")
+
+
+def _estimate_json(capsys, *argv) -> dict:
+    assert main(["estimate", *map(str, argv), "--json", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    out.pop("realtime_factor")                # a timing
+    return out
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_streamed_estimate_is_the_whole_bag_estimate(name, capsys, tmp_path):
+    bag = REPO / "bags" / name
+    stream = bagio.BagStream(bag)
+    chunks = list(stream)
+    assert len(chunks) > 1                    # really read in pieces
+    whole = bagio.read_bag(bag, sim=False)
+    for f in ("stamp_ns",) + SAMPLE_FIELDS:
+        got = np.concatenate([c[f] for c in chunks])
+        assert np.array_equal(got, getattr(whole, f), equal_nan=True), f
+    assert stream.diagnostics == whole.diagnostics and stream.samples == len(whole)
+    streamed = _estimate_json(capsys, bag, "--csv", tmp_path / "s.csv")
+    in_memory = _estimate_json(capsys, bag, "--csv", tmp_path / "m.csv", "--no-stream")
+    assert streamed == in_memory
+    assert (tmp_path / "s.csv").read_bytes() == (tmp_path / "m.csv").read_bytes()
+    assert not list(tmp_path.glob(".estimate_*"))        # the streamed CSV's temporary file
+
+
+def test_pieces_of_any_size_give_the_same_numbers():
+    bag = bagio.read_bag(REPO / "bags" / BUNDLED[1], sim=False)
+    final, hist = estimate_arrays(bag.config, bag)
+    cols = [np.asarray(getattr(bag, f)) for f in SAMPLE_FIELDS]
+    feed = ArrayFeed(bag.config, measured_channels(bag))
+    cuts = [0, 1, 7, 999, 4000, 4001, len(bag)]
+    for a, b in zip(cuts, cuts[1:]):
+        feed.feed([c[a:b] for c in cols])
+    got, got_hist = feed.finish()
+    assert got.values == final.values and got.t_s == final.t_s
+    assert [e.values for e in got_hist] == [e.values for e in hist]
+
+
+def _copy(bag: Path, tmp: Path, name: str) -> Path:
+    out = tmp / name
+    shutil.copytree(bag, out)
+    return out
+
+
+def test_truncated_and_corrupt_bags_keep_the_whole_bag_error(tmp_path, capsys):
+    good = REPO / "bags" / BUNDLED[0]
+    for case in ("truncated", "corrupt"):
+        p = _copy(good, tmp_path, case)
+        f = next(p.glob("*.mcap"))
+        data = bytearray(f.read_bytes())
+        if case == "truncated":
+            f.write_bytes(bytes(data[: len(data) * 2 // 3]))
+        else:
+            at = data.find(b"\x28\xb5\x2f\xfd") + 300          # inside the first zstd chunk
+            data[at:at + 16] = bytes(x ^ 0x5A for x in data[at:at + 16])
+            f.write_bytes(bytes(data))
+        with pytest.raises(bagio.NotStreamable):
+            list(bagio.BagStream(p))
+        assert main(["estimate", str(p), "--json", "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "corrupt" in err[0], err
+
+
+def test_a_channel_nan_only_at_the_start_is_read_whole(tmp_path, capsys):
+    """Torque NaN in the first MCAP chunk, finite later: the whole-bag path counts it as
+    measured (NaN samples rejected as faults); the stream must not decide from its first
+    chunk, so the command gives the whole-bag result."""
+    import dataclasses
+
+    import yaml
+    src = bagio.read_bag(REPO / "bags" / BUNDLED[0], sim=False)
+    blk = src.as_block()
+    tq = blk.torque_Nm.copy()
+    tq[:3000] = np.nan
+    out = tmp_path / "late_torque"
+    bagio.write_bag(out, dataclasses.replace(blk, torque_Nm=tq), yaml.safe_load(src.config_yaml),
+                    truth_samples=False)
+    first = next(iter(bagio.BagStream(out)))
+    assert np.all(np.isnan(first["torque_Nm"])) and len(first["t_s"]) < 3000
+    streamed = _estimate_json(capsys, out)
+    assert streamed == _estimate_json(capsys, out, "--no-stream")
+    assert "torque_Nm" in streamed["channels"] and streamed["health"]["channel_faults"]
