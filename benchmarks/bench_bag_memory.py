@@ -9,7 +9,9 @@ For each length, in a fresh process each (peak RSS = the child's ru_maxrss):
 * ``record`` streamed (terra_ros.commands.record.make_bag(stream=True): two passes, one
   simulated second at a time into bagio.BagWriter) and in memory (stream=False, the
   implementation before issue 13: the whole run as one SampleBlock, then write_bag);
-* ``terra-ros estimate BAG --json`` on the streamed bag (whatever the estimator does today).
+* ``terra-ros estimate BAG --json`` on the streamed bag: streamed (bagio.BagStream chunk by
+  chunk into estimator.ArrayFeed, the default) and ``--no-stream`` (the whole bag read
+  first, the implementation before the streaming reader), in the same run.
 
 The bags are written under /tmp (``--dir``) and removed afterwards unless ``--keep``.
 The figure that matters is how peak RSS grows from the shortest to the longest bag.
@@ -91,15 +93,16 @@ def main(argv=None) -> int:
                       f"(load {os.getloadavg()[0]:.1f})", flush=True)
         if not args.no_estimate:
             est = (r"import resource, runpy, sys; sys.argv = ['terra-ros', 'estimate', sys.argv[1], "
-                   r"'--json', '--no-progress'];"
+                   r"'--json', '--no-progress'] + sys.argv[2:];"
                    r"from terra_ros.cli import main; rc = main(sys.argv[1:]);"
                    r"print('{\"peak_MB\": %f}' % (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))")
-            for m in minutes:
-                bag = root / f"streamed_{m:g}min"
-                res, wall, _ = _child([sys.executable, "-c", est, str(bag)])
-                rows.append(("estimate", m, res["peak_MB"], wall, ""))
-                print(f"  {'estimate':<18} {m:5g} min: peak RSS {res['peak_MB']:7.1f} MB, "
-                      f"wall {wall:6.1f} s (load {os.getloadavg()[0]:.1f})", flush=True)
+            for label, extra in (("estimate streamed", []), ("estimate --no-stream", ["--no-stream"])):
+                for m in minutes:
+                    bag = root / f"streamed_{m:g}min"
+                    res, wall, _ = _child([sys.executable, "-c", est, str(bag)] + extra)
+                    rows.append((label, m, res["peak_MB"], wall, ""))
+                    print(f"  {label:<20} {m:5g} min: peak RSS {res['peak_MB']:7.1f} MB, "
+                          f"wall {wall:6.1f} s (load {os.getloadavg()[0]:.1f})", flush=True)
     finally:
         if not args.keep and not args.dir:
             shutil.rmtree(root, ignore_errors=True)

@@ -101,3 +101,21 @@ def test_a_channel_nan_only_at_the_start_is_read_whole(tmp_path, capsys):
     streamed = _estimate_json(capsys, out)
     assert streamed == _estimate_json(capsys, out, "--no-stream")
     assert "torque_Nm" in streamed["channels"] and streamed["health"]["channel_faults"]
+
+
+def test_the_compiled_record_walk_finds_the_records_the_python_walk_finds(monkeypatch):
+    """Long bags walk the MCAP records with numba (mcap_walk); it must give the Python
+    loop's arrays, and the stream the same samples either way."""
+    from terra_ros.core import mcap_walk
+    pytest.importorskip("numba")
+    bag = REPO / "bags" / BUNDLED[0]
+    data = next(bag.glob("*.mcap")).read_bytes()
+    a = np.frombuffer(data, np.uint8)
+    for start, end in ((8, len(a) - 8), (8, len(a) // 2)):      # whole file; cut mid-record
+        py = mcap_walk.walk_records_python(a, start, end)
+        jit = mcap_walk.walk_records(a, start, end, compiled=True)
+        assert all(np.array_equal(x, y) for x, y in zip(py[:3], jit[:3])) and py[3] == jit[3]
+    s_py, s_jit = bagio.BagStream(bag), bagio.BagStream(bag)
+    s_jit.compiled_walk = True
+    for x, y in zip(s_py, s_jit):
+        assert all(np.array_equal(x[f], y[f], equal_nan=True) for f in x)

@@ -836,27 +836,14 @@ def _values_slow(topic: str, msg) -> dict:
 
 def _decode_topic(topic: str, msgtype: str, raws: list[bytes]) -> tuple[np.ndarray, dict]:
     """(stamp_ns int64, {field: float64 array}) for all messages of a measurement topic."""
-    ts = typestore()
     lay = _layout(topic, raws[0])
     if lay is not None and all(len(r) == lay["length"] for r in raws):
         L, n = lay["length"], len(raws)
         arr = np.frombuffer(b"".join(raws), np.uint8).reshape(n, L)
-        mask = np.ones(L, bool)
-        mask[4:12] = False
-        for off, cnt in lay["doubles"]:
-            mask[off:off + 8 * cnt] = False
-        if np.array_equal(arr[:, mask], np.broadcast_to(arr[0, mask], (n, int(mask.sum())))):
-            sec = arr[:, 4:8].copy().view("<i4").ravel().astype(np.int64)
-            nsec = arr[:, 8:12].copy().view("<u4").ravel().astype(np.int64)
-            vals = {name: arr[:, o:o + 8].copy().view("<f8").ravel().astype(np.float64)
-                    for name, o in lay["fields"].items()}
-            ok = True
-            for k in {0, n - 1}:     # cross-check the offsets with rosbags' deserialiser
-                ref = _values_slow(topic, ts.deserialize_cdr(raws[k], msgtype))
-                ok &= all(np.array_equal(np.float64(ref[f]), vals[f][k], equal_nan=True)
-                          for f in ref)
-            if ok:
-                return sec * 1_000_000_000 + nsec, vals
+        got = _decode_fixed(topic, msgtype, arr, lay)
+        if got is not None:
+            return got
+    ts = typestore()
     stamps, rows = [], []
     for raw in raws:
         msg = ts.deserialize_cdr(raw, msgtype)
@@ -865,6 +852,29 @@ def _decode_topic(topic: str, msgtype: str, raws: list[bytes]) -> tuple[np.ndarr
     names = rows[0].keys()
     return np.array(stamps, np.int64), {f: np.array([r[f] for r in rows], np.float64)
                                         for f in names}
+
+
+def _decode_fixed(topic: str, msgtype: str, arr: np.ndarray, lay: dict):
+    """The messages of one layout as rows of bytes (n x length): every byte but the stamps and
+    the doubles must equal the first message's; the offsets are cross-checked with rosbags'
+    deserialiser on the first and last message.  None when that does not hold."""
+    n, L = arr.shape
+    mask = np.ones(L, bool)
+    mask[4:12] = False
+    for off, cnt in lay["doubles"]:
+        mask[off:off + 8 * cnt] = False
+    if not np.array_equal(arr[:, mask], np.broadcast_to(arr[0, mask], (n, int(mask.sum())))):
+        return None
+    sec = arr[:, 4:8].copy().view("<i4").ravel().astype(np.int64)
+    nsec = arr[:, 8:12].copy().view("<u4").ravel().astype(np.int64)
+    vals = {name: arr[:, o:o + 8].copy().view("<f8").ravel().astype(np.float64)
+            for name, o in lay["fields"].items()}
+    ts = typestore()
+    for k in {0, n - 1}:     # cross-check the offsets with rosbags' deserialiser
+        ref = _values_slow(topic, ts.deserialize_cdr(arr[k].tobytes(), msgtype))
+        if not all(np.array_equal(np.float64(ref[f]), vals[f][k], equal_nan=True) for f in ref):
+            return None
+    return sec * 1_000_000_000 + nsec, vals
 
 
 def _read_string(raw: bytes, topic: str) -> str:
@@ -1289,6 +1299,8 @@ class BagStream:
         self._types, self._counts, self._wanted = types, counts, wanted
         self.expected_samples = counts[WRENCH]
         self._file = p / files[0]
+        #: long bags (> 32 MB, ~4 min at 1 kHz): the record walk compiled (mcap_walk)
+        self.compiled_walk = self._file.stat().st_size > 32 * 2**20
         self.config: TestbedConfig | None = None
         self.config_yaml: str | None = None
         self.truth: dict | None = None
@@ -1316,30 +1328,55 @@ class BagStream:
             (n,) = struct.unpack_from("<I", b, o)
             return b[o + 4:o + 4 + n].decode(), o + 4 + n
 
-        def inner(b, start, end, out):
-            while start < end:
-                op = b[start]
-                (ln,) = u64(b, start + 1)
-                body, nxt = start + 9, start + 9 + ln
-                if nxt > end:
-                    raise NotStreamable("record beyond its chunk")
-                if op == 0x05:
-                    topic = chan_topic.get(u16(b, body)[0])
-                    if topic is not None:
-                        out[topic].append(b[body + 22:nxt])
-                elif op == 0x03:
+        last_log = {t: -1 for t in self._wanted}
+
+        def inner(b, start, end):
+            """The records of one chunk: found by :func:`mcap_walk.walk_records`, the
+            schemas and channels read one by one, the messages taken with NumPy."""
+            from .mcap_walk import walk_records
+            a = np.frombuffer(b, np.uint8)
+            offs, ops, lens, stop = walk_records(a, start, end, compiled=self.compiled_walk)
+            if stop != end:
+                raise NotStreamable("record beyond its chunk")
+            is_msg = ops == 0x05
+            moffs, mlens = offs[is_msg], lens[is_msg]
+            mcid = a[moffs + 9].astype(np.int64) | (a[moffs + 10].astype(np.int64) << 8)
+            first_msg = {}
+            if len(moffs):
+                u, idx = np.unique(mcid, return_index=True)
+                first_msg = dict(zip(u.tolist(), moffs[idx].tolist()))
+            for o, op in zip(offs[~is_msg].tolist(), ops[~is_msg].tolist()):
+                body = o + 9
+                if op == 0x03:
                     (sid,) = u16(b, body)
                     schema_names[sid], _ = string(b, body + 2)
                 elif op == 0x04:
                     cid, sid = u16(b, body)[0], u16(b, body + 2)[0]
-                    topic, o = string(b, body + 4)
-                    enc, _ = string(b, o)
+                    topic, q = string(b, body + 4)
+                    enc, _ = string(b, q)
                     root = topic[len(self.prefix):] if topic.startswith(self.prefix + "/") else None
                     if root in self._wanted:
                         if enc != "cdr" or schema_names.get(sid) != self._types[root]:
                             raise NotStreamable(f"{topic}: unexpected channel")
+                        if first_msg.get(cid, o + 1) < o:
+                            raise NotStreamable(f"{topic}: messages before their channel")
+                        if any(t == root and c != cid for c, t in chan_topic.items()):
+                            raise NotStreamable(f"{topic}: two channels")
                         chan_topic[cid] = root
-                start = nxt
+            for cid, topic in chan_topic.items():
+                sel = mcid == cid
+                if not sel.any():
+                    continue
+                st, ln = moffs[sel], mlens[sel]
+                log = a[(st + 15)[:, None] + np.arange(8)].copy().view("<u8").ravel()
+                if np.any(log[1:] < log[:-1]) or int(log[0]) < last_log[topic]:
+                    raise NotStreamable(f"{topic}: log times out of order")
+                last_log[topic] = int(log[-1])
+                if np.all(ln == ln[0]) and ln[0] > 22:
+                    out[topic].append(("rows", a[(st + 31)[:, None] + np.arange(int(ln[0]) - 22)]))
+                else:
+                    out[topic].append(("raw", [b[o + 31:o + 9 + n] for o, n in
+                                               zip(st.tolist(), ln.tolist())]))
 
         while pos + 9 <= size - 8:
             f.seek(pos)
@@ -1354,11 +1391,11 @@ class BagStream:
                 usize, crc, recs = _chunk(body, 0)
                 if recs is None or len(recs) != usize or (crc and crc32(recs) != crc):
                     raise NotStreamable("chunk unreadable or its CRC does not match")
-                inner(recs, 0, len(recs), out)
+                inner(recs, 0, len(recs))
             elif op == 0x0F:
                 return
             else:
-                inner(head + body, 0, 9 + ln, out)
+                inner(head + body, 0, 9 + ln)
             if any(out.values()):
                 yield out
             pos += 9 + ln
@@ -1374,23 +1411,24 @@ class BagStream:
         size = self._file.stat().st_size
         with open(self._file, "rb") as f:
             for out in self._records(f, size):
-                for t, raws in out.items():
-                    seen[t] += len(raws)
+                for t, segs in out.items():
+                    seen[t] += sum(len(x) for _, x in segs)
                 if out[CONFIG] and self.config is None:
-                    self.config_yaml = _read_string(out[CONFIG][0], CONFIG)
+                    self.config_yaml = _read_string(_first_raw(out[CONFIG]), CONFIG)
                     try:
                         self.config = config_from_contract_yaml(self.config_yaml)
                     except ConfigError as exc:
                         raise NotStreamable(_one_line(exc)) from None
                 if out.get(SIM_TRUTH) and self.truth is None:
                     try:
-                        self.truth = yaml.safe_load(_read_string(out[SIM_TRUTH][0], SIM_TRUTH))
+                        self.truth = yaml.safe_load(_read_string(_first_raw(out[SIM_TRUTH]),
+                                                                 SIM_TRUTH))
                     except yaml.YAMLError:
                         self.truth = None
                 for t in self.measurement:
                     if out[t]:
                         try:
-                            st, vals = _decode_topic(t, MEASUREMENT_TOPICS[t], out[t])
+                            st, vals = _decode_segments(t, out[t])
                         except Exception as exc:
                             raise NotStreamable(f"{t}: {_one_line(exc)}") from None
                         pend_stamps[t].append(st)
@@ -1440,3 +1478,24 @@ class BagStream:
             elif bad[name]:
                 diagnostics.append(f"{name}: {bad[name]} non-finite values")
         self.diagnostics = diagnostics
+
+
+def _first_raw(segs) -> bytes:
+    kind, seg = segs[0]
+    return seg[0] if kind == "raw" else seg[0].tobytes()
+
+
+def _decode_segments(topic: str, segs):
+    """Decode one chunk's messages of a topic: raw messages (lists of bytes) and rows of
+    bytes of one layout (n x length), in order."""
+    msgtype = MEASUREMENT_TOPICS[topic]
+    widths = {seg.shape[1] for kind, seg in segs if kind == "rows"}
+    if all(kind == "rows" for kind, _ in segs) and len(widths) == 1:
+        rows = segs[0][1] if len(segs) == 1 else np.concatenate([seg for _, seg in segs])
+        lay = _layout(topic, rows[0].tobytes())
+        got = _decode_fixed(topic, msgtype, rows, lay) if lay is not None \
+            and lay["length"] == rows.shape[1] else None
+        if got is not None:
+            return got
+    raws = [x for kind, seg in segs for x in (seg if kind == "raw" else [r.tobytes() for r in seg])]
+    return _decode_topic(topic, msgtype, raws)
