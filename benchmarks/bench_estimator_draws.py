@@ -66,12 +66,19 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=20261218)
     ap.add_argument("--old", action="store_true", help="also run the pre-issue-9 estimator")
     ap.add_argument("--no-eta", action="store_true", help="eta not a state (carried at 0.85)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an estimator option (flat key), e.g. --set no_sinkage_kphi_floor_rel=0")
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--params", metavar="FILE", help="estimator parameters YAML (default: built-in)")
     args = ap.parse_args(argv)
     params = EstimatorParams.from_yaml(args.params) if args.params else EstimatorParams()
     if args.no_eta:
         params = replace(params, estimate_eta=False)
+    if args.set:                      # --set KEY=VALUE on top (flat keys, YAML values)
+        import yaml
+        opts = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+        parsed = EstimatorParams.from_dict(opts)          # coerced and checked
+        params = replace(params, **{k: getattr(parsed, k) for k in opts})
     rng = np.random.default_rng(args.seed)
     draws = [synth.draw_source(rng) for _ in range(args.draws)]
     tol = 0.10 if args.mode == "all" else 0.15

@@ -23,6 +23,8 @@ estimator:
     eta_prior_std: 0.3            # around contact.eta of the document (default 0.85)
     sinkage_prior_rel_std: 0.5    # std of ln z when the source measures no sinkage
     bias_rel: 0.02                # model-error offsets of (DP, Fz, T): std bias_rel x (W, W, W r); 0: off
+    grouser_kg_prime_prior: 0.06  # grousers without declared dynamic coefficients: k'g of the
+                                  # passive-stress ripple's prior scale/shape (Table 5.1); 0: off
   process:                        # random walks, per sqrt(second)
     q_kphi_rel: 0.003
     q_phi_deg: 0.02
@@ -33,6 +35,10 @@ estimator:
     q_eta: 0.002
     q_sinkage_rel: 0.05
     reopen_bias_on_slip_change: false   # true: offsets belong to one slip
+    rig_driven_sinkage: true      # sinkage not measured: its fast part from the declared rig's
+                                  # vertical dynamics (M z'' = W - Fz - C z') and the measured Fz
+    rig_sinkage_leak_s: 2.0       # leak of that integration (offsets stay bounded)
+    eta_without_sinkage: false    # eta a state also without sinkage (not observable: off)
   noise:
     drawbar_pull_noise_N: 0.2     # white sensor noise per sample at the declared rate ...
     normal_force_noise_N: 0.5
@@ -44,7 +50,7 @@ estimator:
     kphi_std_floor_rel: 0.02      # structural model error added to the published stds
     missing_force_kphi_floor_rel: 0.04   # ... per force channel not measured
     no_sinkage_kphi_floor_rel: 0.35      # ... when sinkage is not measured
-    grouser_missing_force_kphi_floor_rel: 0.2   # ... grousers without declared k'g, a force missing
+    grouser_missing_force_kphi_floor_rel: 0.0   # ... grousers, k'g undeclared, a force missing (was 0.2)
     phi_std_floor_deg: 1.0
     K_std_floor_rel: 0.1
     amplitude_std_floor_rel: 0.04

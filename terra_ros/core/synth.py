@@ -101,12 +101,15 @@ def prior_soil(cfg: TestbedConfig, d: SourceDraw) -> dict:
 def contract_document(cfg: TestbedConfig, d: SourceDraw, channels=None) -> dict:
     """The /testbed/config of a source that declares only the contract's keys.
 
-    No eta, no filter, no dynamic coefficients, no moving mass beyond the rig section."""
+    No eta, no filter, no dynamic coefficients; the rig section is the contract's (load,
+    moving mass, damping)."""
     doc = {
         "wheel": {"radius_m": cfg.wheel.radius_m, "width_m": cfg.wheel.width_m,
                   "grousers": {"count": cfg.wheel.grouser_count,
                                "height_m": cfg.wheel.grouser_height_m}},
-        "rig": {"normal_load_N": cfg.rig.normal_load_N},
+        # the rig section as CONTRACT.md shows it: the load and the vertical dynamics
+        "rig": {"normal_load_N": cfg.rig.normal_load_N, "moving_mass_kg": cfg.rig.moving_mass_kg,
+                "damping_Ns_per_m": cfg.rig.damping_Ns_per_m},
         "run": {"slip": cfg.run.slip, "wheel_speed_rad_s": cfg.run.wheel_speed_rad_s,
                 "sample_rate_Hz": cfg.run.sample_rate_Hz},
         "soil_prior": prior_soil(cfg, d),

@@ -44,7 +44,7 @@ from ..config import TestbedConfig
 from ..samples import CHANNELS, FORCE_CHANNELS, Sample
 from .innovations import InnovationStats
 from .measurement import (DIM_BASE, ESTIMATE_UNITS, I_K, I_KPHI, I_P1, I_P2, I_PHI, I_WN,
-                          Measurement, MeasurementModel, Processing, StateLayout)
+                          Measurement, MeasurementModel, Processing, RigSinkage, StateLayout)
 from .options import EstimatorParams
 
 MEAS_CHANNELS = FORCE_CHANNELS
@@ -138,6 +138,7 @@ class OnlineEstimator:
         self._cfg = declared_cfg
         self.listed = tuple(channels) if channels is not None else None
         self.measured: tuple[str, ...] | None = None
+        self._rig_driven = False
         self.faults: dict[str, int] = {}
         self._last_sample_wall: float | None = None
         self.rejected: dict[str, int] = {}
@@ -167,17 +168,38 @@ class OnlineEstimator:
         # eta is observable from sinkage against forces; without sinkage it is carried at
         # its prior (the k'phi std then has the no-sinkage floor)
         self.layout = StateLayout(offsets=p.bias_rel > 0,
-                                  eta=p.estimate_eta and self.sinkage_measured,
+                                  eta=p.estimate_eta and (self.sinkage_measured or (p.rig_driven_sinkage and p.eta_without_sinkage)),
                                   sinkage=not self.sinkage_measured)
         self.dim_x = self.layout.dim
+        # sinkage not measured: its fast part follows from the rig's vertical dynamics
+        self._rig_driven = (not self.sinkage_measured) and p.rig_driven_sinkage
 
     @property
     def not_measured(self) -> tuple[str, ...]:
         return tuple(ch for ch in CHANNELS if self.measured is not None and ch not in self.measured)
 
     # -- configuration -----------------------------------------------------------------------
+    def modelled_config(self, cfg: TestbedConfig) -> TestbedConfig:
+        """The declared document plus the estimator's own modelling choices.
+
+        A grouser wheel that declares no dynamic coefficients (k'g = 0: CONTRACT "Channels
+        not measured", they are the consumer's choice) is modelled with the grousers'
+        passive stress (Eqs. 5.3-5.8) from its DECLARED geometry (count, height) scaled by
+        ``grouser_kg_prime_prior`` (Table 5.1's k'g): that sets the ripple amplitude's prior
+        scale (std and process noise, the amplitude itself starts at 0 and is estimated)
+        and the shape of its modulation over the wheel angle.  Without it the prior scale
+        is the density term's few Pa (Eq. 4.21), the filter cannot follow the grousers' kPa
+        ripple and the misfit biases k'phi."""
+        d = cfg.dynamic
+        kg = self.params.grouser_kg_prime_prior
+        if cfg.wheel.has_grousers and d.kg_prime == 0.0 and kg > 0:
+            return replace(cfg, dynamic=replace(d, kg_prime=kg))
+        return cfg
+
     def _configure(self, cfg: TestbedConfig) -> None:
         self._cfg = cfg
+        self._mcfg = self.modelled_config(cfg)
+        self._rig = RigSinkage(cfg, self.params.rig_sinkage_leak_s)
         self.grouser = cfg.wheel.has_grousers
         fs = cfg.run.sample_rate_Hz
         self.block_n = max(1, int(round(fs / self.params.update_rate_Hz)))
@@ -188,7 +210,7 @@ class OnlineEstimator:
         self._noise = dict(zip(FORCE_CHANNELS, self._noise_std(cfg, self.params)))
         self._dt_nominal = self.block_n / fs
         if self.measured is not None:
-            self.model = MeasurementModel(cfg, self.params, self.layout, self._proc)
+            self.model = MeasurementModel(self._mcfg, self.params, self.layout, self._proc)
 
     @staticmethod
     def _noise_std(cfg: TestbedConfig, p: EstimatorParams) -> np.ndarray:
@@ -210,7 +232,7 @@ class OnlineEstimator:
 
     def _prior_oscillation(self, slip: float) -> tuple[float, float]:
         """(A, k) priors from the declared dynamic model at the declared sinkage."""
-        cfg = self._cfg
+        cfg = self._mcfg
         z0 = self._prior_sinkage(slip)
         d = cfg.dynamic
         A = self.params.amplitude_prior_Pa
@@ -266,7 +288,7 @@ class OnlineEstimator:
             return
         p = self.params
         cfg = self._cfg
-        self.model = MeasurementModel(cfg, p, self.layout, self._proc)
+        self.model = MeasurementModel(self._mcfg, p, self.layout, self._proc)
         slip0 = cfg.run.slip
         A0, k0 = self._prior_oscillation(slip0)
         self._A_scale = A0
@@ -306,6 +328,7 @@ class OnlineEstimator:
         self._last_v = 0.0
         self._X = 0.0                     # terrain distance since the (re)start [m]
         self._flush_acc()
+        self._rig.reset()
         self._slip_zi: list[float] | None = None
         self._gated = 0
         self._prev_block: tuple[float, float] | None = None
@@ -399,6 +422,8 @@ class OnlineEstimator:
         self._last_v = v
         if self._last_reject_data_t == math.inf:
             self._last_reject_data_t = t
+        if self._rig_driven:
+            z = self._rig.step(fz)
         a = self._acc
         if self._acc_n == 0:
             self._t0_block = t
@@ -467,7 +492,8 @@ class OnlineEstimator:
         use_dp = "drawbar_pull_N" in self.force_channels
         use_tq = "torque_Nm" in self.force_channels
         zeros = np.zeros(n)
-        series = [t, z if sk else zeros, dp if use_dp else zeros, fz, tq if use_tq else zeros,
+        zcol = z if sk else (self._rig.run(fz) if self._rig_driven else zeros)
+        series = [t, zcol, dp if use_dp else zeros, fz, tq if use_tq else zeros,
                   ang, ww, v, X, slip]
         out = 0
         i = 0
@@ -548,7 +574,8 @@ class OnlineEstimator:
             noise_std=np.array([self._noise[c] for c in chans]),
             z=z if self.sinkage_measured else math.nan, slip=slip,
             raw_slip=(ww * r - v) / (ww * r), s=ang if self.grouser else X,
-            rate=ww if self.grouser else v, angle=ang, wheel_speed=ww)
+            rate=ww if self.grouser else v, angle=ang, wheel_speed=ww,
+            z_rig=0.0 if self.sinkage_measured else z)
 
     def _process_block(self) -> bool:
         n = self._acc_n

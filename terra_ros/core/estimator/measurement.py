@@ -14,7 +14,8 @@ State blocks (:class:`StateLayout`)::
     ripple   [p1, p2, k]        (p1, p2) = A (sin theta, cos theta), turning by k * ds
     offsets  [b_DP, b_Fz, b_T]  slowly varying model-error offsets (optional)
     eta      [eta]              rear ratio of Eq. 3.15 (CONTRACT: the consumer's choice)
-    sinkage  [ln z]             only when the source does not measure sinkage
+    sinkage  [ln z]             only when the source does not measure sinkage: the slow
+                                part; the fast part is driven by the rig (:class:`RigSinkage`)
 
 ``s`` is the coordinate the ripple is tied to: the terrain distance X (smooth wheel, k in
 rad/m, ERRATA 4) or the wheel angle (grousers, k ripples per revolution, Eq. 5.2/ERRATA 1).
@@ -102,6 +103,11 @@ class Measurement:
     angle: float
     wheel_speed: float
     source: str = "samples"
+    z_rig: float = 0.0
+
+    # ``z_rig``: sinkage not measured -- the block mean of the deviation the rig's vertical
+    # dynamics gives from the measured normal force (:class:`RigSinkage`); h(x) adds it to
+    # the sinkage state.  0 when sinkage is measured.
 
     @property
     def rows(self) -> list[int]:
@@ -143,6 +149,51 @@ class Processing:
             num = num * zinv + bk
             den = den * zinv + ak
         return box * num / den
+
+
+class RigSinkage:
+    """The sinkage's fast part from the rig's vertical dynamics and the measured normal force.
+
+    The counterbalanced rig (Appendix A, Fig. 3.6; CONTRACT ``rig``: normal_load_N,
+    moving_mass_kg, damping_Ns_per_m) moves the wheel vertically by ``M z'' = W - Fz - C z'``
+    (the testbed model, :mod:`terra_ros.core.testbed`), so the measured ``Fz`` drives the
+    sinkage: ``v`` is integrated exactly over each sample period (zero-order hold on
+    ``W - Fz``), ``zeta`` = integral of ``v`` with a leak of time constant ``leak_s``, so that
+    an offset between the declared load and the mean force (or a drift) stays bounded and is
+    taken up by the slow sinkage state ``ln z``.  ``step`` (one sample) and ``run`` (an
+    array, :func:`scipy.signal.lfilter` with the same state) give the same numbers.
+    """
+
+    def __init__(self, cfg: TestbedConfig, leak_s: float):
+        g = cfg.rig
+        dt = 1.0 / cfg.run.sample_rate_Hz
+        M, C = g.moving_mass_kg, g.damping_Ns_per_m
+        self.W = g.normal_load_N
+        if C > 0:
+            self.a_v = math.exp(-C * dt / M)
+            self.b_v = (1.0 - self.a_v) / C
+        else:
+            self.a_v, self.b_v = 1.0, dt / M
+        self.a_z = math.exp(-dt / leak_s)
+        self.dt = dt
+        self.reset()
+
+    def reset(self) -> None:
+        self.v = 0.0
+        self.zeta = 0.0
+
+    def step(self, fz: float) -> float:
+        self.v = self.a_v * self.v + self.b_v * (self.W - fz)
+        self.zeta = self.a_z * self.zeta + self.dt * self.v
+        return self.zeta
+
+    def run(self, fz) -> np.ndarray:
+        u = self.W - np.asarray(fz, float)
+        v, zv = signal.lfilter([self.b_v], [1.0, -self.a_v], u, zi=[self.a_v * self.v])
+        zeta, zz = signal.lfilter([self.dt], [1.0, -self.a_z], v, zi=[self.a_z * self.zeta])
+        if len(u):
+            self.v, self.zeta = float(v[-1]), float(zeta[-1])
+        return zeta
 
 
 def soil_forces(z, slip, cfg: TestbedConfig, kphi, tanphi, K, eta, n_nodes: int):
@@ -204,6 +255,8 @@ class MeasurementModel:
         K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
         eta = self.eta_of(sig)
         z = self.sinkage_of(sig, m.z)
+        if m.z_rig:
+            z = np.maximum(z + m.z_rig, 1e-5)
         z = np.minimum(z, self._zmax / np.maximum(eta, 1.0))        # eta z inside the wheel
         f0x, f0z, t0, gx, gz, gt = soil_forces(z, m.slip, self.cfg, kphi, tanphi, K, eta,
                                                self.params.quadrature_nodes)

@@ -18,9 +18,11 @@ from ..config import ConfigError, _coerce_value, read_yaml_file
 GROUPS: dict[str, tuple[str, ...]] = {
     "priors": ("kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std", "amplitude_prior_Pa",
                "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
-               "estimate_eta", "eta_prior_std", "sinkage_prior_rel_std", "bias_rel"),
+               "estimate_eta", "eta_prior_std", "sinkage_prior_rel_std", "bias_rel",
+               "grouser_kg_prime_prior"),
     "process": ("q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel", "q_wavenumber_rel",
-                "q_bias_rel", "q_eta", "q_sinkage_rel", "reopen_bias_on_slip_change"),
+                "q_bias_rel", "q_eta", "q_sinkage_rel", "reopen_bias_on_slip_change",
+                "rig_driven_sinkage", "rig_sinkage_leak_s", "eta_without_sinkage"),
     "noise": ("drawbar_pull_noise_N", "normal_force_noise_N", "torque_noise_Nm",
               "drawbar_pull_floor_N", "normal_force_floor_N", "torque_floor_Nm", "model_error_rel",
               "kphi_std_floor_rel", "phi_std_floor_deg", "K_std_floor_rel",
@@ -54,6 +56,9 @@ class EstimatorParams:
     estimate_eta: bool = True              # the rear ratio eta (Eq. 3.15) as a state
     eta_prior_std: float = 0.3             # around the document's contact.eta (default 0.85)
     sinkage_prior_rel_std: float = 0.5     # std of ln z when sinkage is not measured
+    # grouser wheel without declared dynamic coefficients: k'g for the passive-stress
+    # ripple's prior scale and shape (Table 5.1: 0.06); 0 = use the document as it is
+    grouser_kg_prime_prior: float = 0.06
     # -- process noise (random walks), per sqrt(second)
     q_kphi_rel: float = 0.003
     q_phi_deg: float = 0.02
@@ -62,6 +67,11 @@ class EstimatorParams:
     q_wavenumber_rel: float = 0.001
     q_eta: float = 0.002
     q_sinkage_rel: float = 0.05            # ln z random walk when sinkage is a state
+    # sinkage not measured: its fast part from the rig's vertical dynamics (M z'' = W - Fz
+    # - C z', the declared rig) driven by the measured Fz, leaky with this time constant
+    rig_driven_sinkage: bool = True
+    rig_sinkage_leak_s: float = 2.0
+    eta_without_sinkage: bool = False      # eta a state also when the sinkage is rig-driven
     # -- measurement noise: white sensor noise per sample at the declared rate ...
     drawbar_pull_noise_N: float = 0.2
     normal_force_noise_N: float = 0.5
@@ -80,7 +90,9 @@ class EstimatorParams:
     kphi_std_floor_rel: float = 0.02
     missing_force_kphi_floor_rel: float = 0.04   # per force channel not measured
     no_sinkage_kphi_floor_rel: float = 0.35      # sinkage not measured (z, k'phi degenerate)
-    grouser_missing_force_kphi_floor_rel: float = 0.2   # grousers, k'g undeclared, a force missing
+    # grousers, k'g undeclared, a force missing: was 0.2 (tuned on the draws); 0 since the
+    # passive-stress ripple is modelled from the declared geometry (grouser_kg_prime_prior)
+    grouser_missing_force_kphi_floor_rel: float = 0.0
     phi_std_floor_deg: float = 1.0
     K_std_floor_rel: float = 0.1
     amplitude_std_floor_rel: float = 0.04
@@ -162,7 +174,8 @@ class EstimatorParams:
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
                     "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s",
                     "noise_inflation_warn", "mismatch_sigma", "max_noise_inflation", "reopen_nis",
-                    "eta_prior_std", "sinkage_prior_rel_std", "soil_change_nis")
+                    "eta_prior_std", "sinkage_prior_rel_std", "soil_change_nis",
+                    "rig_sinkage_leak_s")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
@@ -173,7 +186,7 @@ class EstimatorParams:
                   "amplitude_std_floor_rel", "omega_std_floor_rel", "q_eta", "q_sinkage_rel",
                   "undeclared_filter_amplitude_rel", "soil_change_hold_s",
                   "missing_force_kphi_floor_rel", "no_sinkage_kphi_floor_rel",
-                  "grouser_missing_force_kphi_floor_rel")
+                  "grouser_missing_force_kphi_floor_rel", "grouser_kg_prime_prior")
         for key in nonneg:
             if not getattr(self, key) >= 0:
                 raise ConfigError(f"estimator.{key} must be >= 0 (got {getattr(self, key)!r})")
