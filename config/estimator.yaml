@@ -37,8 +37,9 @@ estimator:
     reopen_bias_on_slip_change: false   # true: offsets belong to one slip
     rig_driven_sinkage: true      # sinkage not measured: its fast part from the declared rig's
                                   # vertical dynamics (M z'' = W - Fz - C z') and the measured Fz
-    rig_sinkage_leak_s: 2.0       # leak of that integration (offsets stay bounded)
-    eta_without_sinkage: false    # eta a state also without sinkage (not observable: off)
+    rig_sinkage_leak_s: 0.0       # 0: pure integration (z = z0 + zeta, z0 a state)
+    eta_without_sinkage: true     # sinkage not measured: eta still estimated ...
+    eta_consider: true            # ... else carried as a consider state (Schmidt)
   noise:
     drawbar_pull_noise_N: 0.2     # white sensor noise per sample at the declared rate ...
     normal_force_noise_N: 0.5
@@ -49,7 +50,7 @@ estimator:
     model_error_rel: 0.005        # and W x model_error_rel (torque W r x)
     kphi_std_floor_rel: 0.02      # structural model error added to the published stds
     missing_force_kphi_floor_rel: 0.04   # ... per force channel not measured
-    no_sinkage_kphi_floor_rel: 0.35      # ... when sinkage is not measured
+    no_sinkage_kphi_floor_rel: 0.0       # ... when sinkage is not measured (was 0.35)
     grouser_missing_force_kphi_floor_rel: 0.0   # ... grousers, k'g undeclared, a force missing (was 0.2)
     phi_std_floor_deg: 1.0
     K_std_floor_rel: 0.1

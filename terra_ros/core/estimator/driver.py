@@ -75,6 +75,21 @@ class _UKF(UnscentedKalmanFilter):
         return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
 
 
+def consider_update(ukf, x_pre, P_pre, idx) -> None:
+    """Redo filterpy's update with the gain rows of the consider states ``idx`` zeroed
+    (Schmidt-Kalman): those states keep their mean and variance, their uncertainty still
+    widens the others' covariance through the cross terms.  With K~ the zeroed gain and
+    Pxz = K S: x = x- + K~ y, P = P- - K~ Pxz' - Pxz K~' + K~ S K~'."""
+    K, S = ukf.K, ukf.S
+    Kc = K.copy()
+    Kc[idx, :] = 0.0
+    Pxz = K @ S
+    ukf.x = x_pre + Kc @ ukf.y
+    ukf.P = P_pre - Kc @ Pxz.T - Pxz @ Kc.T + Kc @ S @ Kc.T
+    ukf.x_post = ukf.x.copy()
+    ukf.P_post = ukf.P.copy()
+
+
 class SourceError(ValueError):
     """The source measures too little to estimate anything (one line naming what is missing)."""
 
@@ -139,6 +154,7 @@ class OnlineEstimator:
         self.listed = tuple(channels) if channels is not None else None
         self.measured: tuple[str, ...] | None = None
         self._rig_driven = False
+        self._consider: list[int] = []
         self.faults: dict[str, int] = {}
         self._last_sample_wall: float | None = None
         self.rejected: dict[str, int] = {}
@@ -166,11 +182,17 @@ class OnlineEstimator:
         self._flags = (self.sinkage_measured, "drawbar_pull_N" in m, "torque_Nm" in m)
         p = self.params
         # eta is observable from sinkage against forces; without sinkage it is carried at
-        # its prior (the k'phi std then has the no-sinkage floor)
+        # its prior as a consider state (eta_consider: its prior std enters the others'
+        # covariance, its mean is never updated), or estimated (eta_without_sinkage)
+        consider = (p.estimate_eta and not self.sinkage_measured and not p.eta_without_sinkage
+                    and p.eta_consider)
         self.layout = StateLayout(offsets=p.bias_rel > 0,
-                                  eta=p.estimate_eta and (self.sinkage_measured or (p.rig_driven_sinkage and p.eta_without_sinkage)),
-                                  sinkage=not self.sinkage_measured)
+                                  eta=p.estimate_eta and (self.sinkage_measured or consider
+                                                          or p.eta_without_sinkage),
+                                  sinkage=not self.sinkage_measured,
+                                  rig_driven=(not self.sinkage_measured) and p.rig_driven_sinkage)
         self.dim_x = self.layout.dim
+        self._consider = [self.layout.i_eta] if consider else []
         # sinkage not measured: its fast part follows from the rig's vertical dynamics
         self._rig_driven = (not self.sinkage_measured) and p.rig_driven_sinkage
 
@@ -202,6 +224,7 @@ class OnlineEstimator:
         self._rig = RigSinkage(cfg, self.params.rig_sinkage_leak_s)
         self.grouser = cfg.wheel.has_grousers
         fs = cfg.run.sample_rate_Hz
+        self._fs = fs
         self.block_n = max(1, int(round(fs / self.params.update_rate_Hz)))
         self._proc = Processing(cfg, self.block_n)
         self._r = cfg.wheel.radius_m
@@ -229,6 +252,27 @@ class OnlineEstimator:
             return float(static_sinkage(self._cfg, slip=slip))
         except Exception:
             return 0.01
+
+    def _center_sinkage_offset(self, m: Measurement) -> None:
+        """First block with rig-driven sinkage: z0's prior mean from the data.
+
+        z = z0 + zeta and zeta starts at 0, so z0 is the sinkage at the start of the data;
+        its prior is the static sinkage (Eq. 4.10 = Fz) of the prior soil under the FIRST
+        block's measured normal force, not the declared load: a source that starts while
+        the wheel is still settling (Fz << W) then starts shallow, one in steady state
+        (Fz = W) at the static sinkage.  The prior std stays ``sinkage_prior_rel_std``."""
+        lay = self.layout
+        if not lay.z_linear or "normal_force_N" not in m.channels:
+            return
+        fz = float(m.values[list(m.channels).index("normal_force_N")])
+        W = self._cfg.rig.normal_load_N
+        from ..testbed import static_sinkage
+        try:
+            z_start = float(static_sinkage(self._cfg, slip=m.slip, load_N=min(max(fz, 0.05 * W), 3 * W)))
+        except Exception:
+            return
+        self.ukf.x[lay.i_z] = z_start - m.z_rig
+        self._x_prior0[lay.i_z] = self.ukf.x[lay.i_z]
 
     def _prior_oscillation(self, slip: float) -> tuple[float, float]:
         """(A, k) priors from the declared dynamic model at the declared sinkage."""
@@ -307,8 +351,10 @@ class OnlineEstimator:
             x0.append(cfg.contact.eta)
             var.append(p.eta_prior_std ** 2)
         if lay.i_z is not None:
-            x0.append(math.log(self._prior_sinkage(slip0)))
-            var.append(p.sinkage_prior_rel_std ** 2)
+            z0 = self._prior_sinkage(slip0)
+            self._z_scale = z0 if lay.z_linear else 1.0
+            x0.append(z0 if lay.z_linear else math.log(z0))
+            var.append((p.sinkage_prior_rel_std * self._z_scale) ** 2)
         x0 = np.array(x0, float)
         P0 = np.diag(var)
         self.points = _SigmaPoints(self.dim_x, alpha=p.alpha, beta=p.beta, kappa=p.kappa)
@@ -422,8 +468,8 @@ class OnlineEstimator:
         self._last_v = v
         if self._last_reject_data_t == math.inf:
             self._last_reject_data_t = t
-        if self._rig_driven:
-            z = self._rig.step(fz)
+        if self._rig_driven:     # lost samples (a node behind its input): held Fz
+            z = self._rig.step(fz, 1 if last is None else max(1, round((t - last) * self._fs)))
         a = self._acc
         if self._acc_n == 0:
             self._t0_block = t
@@ -492,7 +538,11 @@ class OnlineEstimator:
         use_dp = "drawbar_pull_N" in self.force_channels
         use_tq = "torque_Nm" in self.force_channels
         zeros = np.zeros(n)
-        zcol = z if sk else (self._rig.run(fz) if self._rig_driven else zeros)
+        if sk or not self._rig_driven:
+            zcol = z if sk else zeros
+        else:
+            steps = np.maximum(1, np.rint((t - t_prev) * self._fs))
+            zcol = self._rig.run(fz, steps)
         series = [t, zcol, dp if use_dp else zeros, fz, tq if use_tq else zeros,
                   ang, ww, v, X, slip]
         out = 0
@@ -597,6 +647,7 @@ class OnlineEstimator:
         self._slip_max = max(self._slip_max, slip)
         if self._slip_ref is None:
             self._slip_ref = slip
+            self._center_sinkage_offset(m)
         elif abs(slip - self._slip_ref) > p.slip_change_threshold:
             self._slip_ref = slip
             self._reopen_oscillation(full_wavenumber=True)
@@ -627,7 +678,10 @@ class OnlineEstimator:
             if gated:            # a transient the model does not describe: down-weighted
                 R = R * (nis / p.nis_gate)
             it = iter(H)
+            x_pre, P_pre = ukf.x.copy(), ukf.P.copy()
             ukf.update(m.values, R=R, hx=lambda s: next(it))
+            if self._consider:
+                consider_update(ukf, x_pre, P_pre, self._consider)
             self._gated += gated
             if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
@@ -712,7 +766,7 @@ class OnlineEstimator:
         if lay.i_eta is not None:
             q.append(p.q_eta ** 2)
         if lay.i_z is not None:
-            q.append(p.q_sinkage_rel ** 2)
+            q.append((p.q_sinkage_rel * self._z_scale) ** 2)
         return np.diag(q) * dt
 
     def _bias_scale(self) -> np.ndarray:
@@ -767,7 +821,8 @@ class OnlineEstimator:
             return None
         if self.sinkage_measured:
             return b["m"].z
-        return float(math.exp(self.ukf.x[self.layout.i_z]))
+        x = float(self.ukf.x[self.layout.i_z])
+        return max(x + b["m"].z_rig, 1e-5) if self.layout.z_linear else math.exp(x)
 
     # -- outputs ------------------------------------------------------------------------------
     def _far_from_prior(self) -> str:
@@ -865,13 +920,16 @@ class OnlineEstimator:
         lay = self.layout
         if lay.i_eta is not None:
             vals["eta"] = (self._current_eta(), float(sd[lay.i_eta]))
-            obs["eta"] = float(sd[lay.i_eta] / sd0[lay.i_eta])
+            obs["eta"] = 1.0 if self._consider else float(sd[lay.i_eta] / sd0[lay.i_eta])
         else:
             vals["eta"] = (self._cfg.contact.eta, p.eta_prior_std)     # carried, not estimated
             obs["eta"] = 1.0
         if lay.i_z is not None:
-            zz = math.exp(x[lay.i_z])
-            vals["sinkage_m"] = (zz, zz * float(sd[lay.i_z]))
+            if lay.z_linear:                          # z0 (state) + rig-driven zeta
+                vals["sinkage_m"] = (max(float(x[lay.i_z]) + m.z_rig, 1e-5), float(sd[lay.i_z]))
+            else:
+                zz = math.exp(x[lay.i_z])
+                vals["sinkage_m"] = (zz, zz * float(sd[lay.i_z]))
             obs["sinkage_m"] = float(sd[lay.i_z] / sd0[lay.i_z])
         h = self.model.hx(x[None, :], m, all_channels=True)[0]
         meas = dict(zip(m.channels, m.values))

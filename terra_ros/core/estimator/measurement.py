@@ -14,8 +14,10 @@ State blocks (:class:`StateLayout`)::
     ripple   [p1, p2, k]        (p1, p2) = A (sin theta, cos theta), turning by k * ds
     offsets  [b_DP, b_Fz, b_T]  slowly varying model-error offsets (optional)
     eta      [eta]              rear ratio of Eq. 3.15 (CONTRACT: the consumer's choice)
-    sinkage  [ln z]             only when the source does not measure sinkage: the slow
-                                part; the fast part is driven by the rig (:class:`RigSinkage`)
+    sinkage  [ln z]             only when the source does not measure sinkage, or
+             [z0 [m]]           with the rig's vertical dynamics: z = z0 + zeta(t), zeta
+                                driven by the measured Fz (:class:`RigSinkage`), z0 the
+                                offset the integration cannot know (a slow random walk)
 
 ``s`` is the coordinate the ripple is tied to: the terrain distance X (smooth wheel, k in
 rad/m, ERRATA 4) or the wheel angle (grousers, k ripples per revolution, Eq. 5.2/ERRATA 1).
@@ -56,14 +58,14 @@ ETA_RANGE = (0.3, 1.6)
 class StateLayout:
     """Which state blocks the filter carries, and where each named state sits."""
 
-    def __init__(self, offsets: bool, eta: bool, sinkage: bool):
+    def __init__(self, offsets: bool, eta: bool, sinkage: bool, rig_driven: bool = False):
         blocks = [("soil", ("ln_kphi", "phi_deg", "ln_K")), ("ripple", ("p1", "p2", "wavenumber"))]
         if offsets:
             blocks.append(("offsets", ("b_drawbar_pull_N", "b_normal_force_N", "b_torque_Nm")))
         if eta:
             blocks.append(("eta", ("eta",)))
         if sinkage:
-            blocks.append(("sinkage", ("ln_sinkage",)))
+            blocks.append(("sinkage", ("sinkage_offset_m",) if rig_driven else ("ln_sinkage",)))
         self.blocks: dict[str, slice] = {}
         self.index: dict[str, int] = {}
         i = 0
@@ -75,7 +77,8 @@ class StateLayout:
         self.dim = i
         self.offsets = self.blocks.get("offsets")
         self.i_eta = self.index.get("eta")
-        self.i_z = self.index.get("ln_sinkage")
+        self.z_linear = sinkage and rig_driven
+        self.i_z = self.index.get("sinkage_offset_m" if self.z_linear else "ln_sinkage")
 
     def has(self, block: str) -> bool:
         return block in self.blocks
@@ -158,9 +161,9 @@ class RigSinkage:
     moving_mass_kg, damping_Ns_per_m) moves the wheel vertically by ``M z'' = W - Fz - C z'``
     (the testbed model, :mod:`terra_ros.core.testbed`), so the measured ``Fz`` drives the
     sinkage: ``v`` is integrated exactly over each sample period (zero-order hold on
-    ``W - Fz``), ``zeta`` = integral of ``v`` with a leak of time constant ``leak_s``, so that
-    an offset between the declared load and the mean force (or a drift) stays bounded and is
-    taken up by the slow sinkage state ``ln z``.  ``step`` (one sample) and ``run`` (an
+    ``W - Fz``), ``zeta`` = integral of ``v`` (``leak_s`` > 0: leaky with that time constant,
+    which bounds a drift from a declared load off the mean force but also forgets the
+    settling; 0: none).  The integration constant is the state z0.  ``step`` (one sample) and ``run`` (an
     array, :func:`scipy.signal.lfilter` with the same state) give the same numbers.
     """
 
@@ -174,7 +177,7 @@ class RigSinkage:
             self.b_v = (1.0 - self.a_v) / C
         else:
             self.a_v, self.b_v = 1.0, dt / M
-        self.a_z = math.exp(-dt / leak_s)
+        self.a_z = math.exp(-dt / leak_s) if leak_s > 0 else 1.0
         self.dt = dt
         self.reset()
 
@@ -182,12 +185,19 @@ class RigSinkage:
         self.v = 0.0
         self.zeta = 0.0
 
-    def step(self, fz: float) -> float:
-        self.v = self.a_v * self.v + self.b_v * (self.W - fz)
-        self.zeta = self.a_z * self.zeta + self.dt * self.v
+    def step(self, fz: float, periods: int = 1) -> float:
+        """One sample (``periods`` > 1: samples lost since the last one, Fz held)."""
+        u = self.W - fz
+        for _ in range(periods):
+            self.v = self.a_v * self.v + self.b_v * u
+            self.zeta = self.a_z * self.zeta + self.dt * self.v
         return self.zeta
 
-    def run(self, fz) -> np.ndarray:
+    def run(self, fz, periods=None) -> np.ndarray:
+        """Samples ``fz`` in order; ``periods[k]`` sample periods before sample k (lost
+        samples, as in :meth:`step`); None or all 1: one lfilter pass."""
+        if periods is not None and np.any(periods != 1):
+            return np.array([self.step(float(f), int(k)) for f, k in zip(fz, periods)])
         u = self.W - np.asarray(fz, float)
         v, zv = signal.lfilter([self.b_v], [1.0, -self.a_v], u, zi=[self.a_v * self.v])
         zeta, zz = signal.lfilter([self.dt], [1.0, -self.a_z], v, zi=[self.a_z * self.zeta])
@@ -229,10 +239,13 @@ class MeasurementModel:
             return np.full(len(sig), self.cfg.contact.eta)
         return np.clip(sig[:, i], *ETA_RANGE)
 
-    def sinkage_of(self, sig, z_measured: float):
+    def sinkage_of(self, sig, m: Measurement):
+        """z per sigma point: measured, exp(ln z), or the rig-driven z0 + zeta."""
         i = self.layout.i_z
         if i is None:
-            return np.full(len(sig), z_measured)
+            return np.full(len(sig), m.z)
+        if self.layout.z_linear:
+            return np.clip(sig[:, i] + m.z_rig, 1e-5, self._zmax)
         return np.exp(np.clip(sig[:, i], math.log(1e-5), math.log(self._zmax)))
 
     # -- process model ---------------------------------------------------------------------
@@ -254,9 +267,7 @@ class MeasurementModel:
         tanphi = np.tan(np.radians(np.clip(sig[:, I_PHI], 1.0, 60.0)))
         K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
         eta = self.eta_of(sig)
-        z = self.sinkage_of(sig, m.z)
-        if m.z_rig:
-            z = np.maximum(z + m.z_rig, 1e-5)
+        z = self.sinkage_of(sig, m)
         z = np.minimum(z, self._zmax / np.maximum(eta, 1.0))        # eta z inside the wheel
         f0x, f0z, t0, gx, gz, gt = soil_forces(z, m.slip, self.cfg, kphi, tanphi, K, eta,
                                                self.params.quadrature_nodes)

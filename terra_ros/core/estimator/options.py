@@ -22,7 +22,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
                "grouser_kg_prime_prior"),
     "process": ("q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel", "q_wavenumber_rel",
                 "q_bias_rel", "q_eta", "q_sinkage_rel", "reopen_bias_on_slip_change",
-                "rig_driven_sinkage", "rig_sinkage_leak_s", "eta_without_sinkage"),
+                "rig_driven_sinkage", "rig_sinkage_leak_s", "eta_without_sinkage",
+                "eta_consider"),
     "noise": ("drawbar_pull_noise_N", "normal_force_noise_N", "torque_noise_Nm",
               "drawbar_pull_floor_N", "normal_force_floor_N", "torque_floor_Nm", "model_error_rel",
               "kphi_std_floor_rel", "phi_std_floor_deg", "K_std_floor_rel",
@@ -66,12 +67,15 @@ class EstimatorParams:
     q_amplitude_rel: float = 0.03          # on p1, p2 relative to the prior A
     q_wavenumber_rel: float = 0.001
     q_eta: float = 0.002
-    q_sinkage_rel: float = 0.05            # ln z random walk when sinkage is a state
+    q_sinkage_rel: float = 0.05            # sinkage state random walk (ln z, or z0 / its prior)
     # sinkage not measured: its fast part from the rig's vertical dynamics (M z'' = W - Fz
     # - C z', the declared rig) driven by the measured Fz, leaky with this time constant
     rig_driven_sinkage: bool = True
-    rig_sinkage_leak_s: float = 2.0
-    eta_without_sinkage: bool = False      # eta a state also when the sinkage is rig-driven
+    rig_sinkage_leak_s: float = 0.0        # 0: pure integration (the state z0 is its constant)
+    # sinkage not measured: eta estimated (the rig-driven sinkage is known up to z0, which
+    # makes eta observable as with measured sinkage), else carried as a consider state
+    eta_without_sinkage: bool = True
+    eta_consider: bool = True
     # -- measurement noise: white sensor noise per sample at the declared rate ...
     drawbar_pull_noise_N: float = 0.2
     normal_force_noise_N: float = 0.5
@@ -89,7 +93,9 @@ class EstimatorParams:
     # structural model error, added to the published stds (relative unless named _deg)
     kphi_std_floor_rel: float = 0.02
     missing_force_kphi_floor_rel: float = 0.04   # per force channel not measured
-    no_sinkage_kphi_floor_rel: float = 0.35      # sinkage not measured (z, k'phi degenerate)
+    # sinkage not measured: was 0.35 (tuned on the draws); 0 since the sinkage is driven by
+    # the rig's vertical dynamics (the k'phi std is then the filter's own)
+    no_sinkage_kphi_floor_rel: float = 0.0
     # grousers, k'g undeclared, a force missing: was 0.2 (tuned on the draws); 0 since the
     # passive-stress ripple is modelled from the declared geometry (grouser_kg_prime_prior)
     grouser_missing_force_kphi_floor_rel: float = 0.0
@@ -174,8 +180,7 @@ class EstimatorParams:
                     "nis_time_constant_s", "reset_jump_s", "silence_s", "nis_warn", "alpha",
                     "held_fraction", "slip_change_threshold", "nis_gate", "rejected_warn_window_s",
                     "noise_inflation_warn", "mismatch_sigma", "max_noise_inflation", "reopen_nis",
-                    "eta_prior_std", "sinkage_prior_rel_std", "soil_change_nis",
-                    "rig_sinkage_leak_s")
+                    "eta_prior_std", "sinkage_prior_rel_std", "soil_change_nis")
         for key in positive:
             if not getattr(self, key) > 0:
                 raise ConfigError(f"estimator.{key} must be > 0 (got {getattr(self, key)!r})")
@@ -186,7 +191,8 @@ class EstimatorParams:
                   "amplitude_std_floor_rel", "omega_std_floor_rel", "q_eta", "q_sinkage_rel",
                   "undeclared_filter_amplitude_rel", "soil_change_hold_s",
                   "missing_force_kphi_floor_rel", "no_sinkage_kphi_floor_rel",
-                  "grouser_missing_force_kphi_floor_rel", "grouser_kg_prime_prior")
+                  "grouser_missing_force_kphi_floor_rel", "grouser_kg_prime_prior",
+                  "rig_sinkage_leak_s")
         for key in nonneg:
             if not getattr(self, key) >= 0:
                 raise ConfigError(f"estimator.{key} must be >= 0 (got {getattr(self, key)!r})")
