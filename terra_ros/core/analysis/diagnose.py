@@ -157,10 +157,14 @@ def run_frequencies(data: RunData) -> list:
     return out
 
 
-def refine_line(t, x, om0, resol, n_eff_per_sample=1.0):
+def refine_line(t, x, om0, resol, n_eff_per_sample=1.0, local_noise_var=None):
     """Frequency of the line near om0 by a local least-squares sine fit (golden search over
     +-resolution), with its 1-sigma uncertainty from the Cramer-Rao form
-    sigma_w = sqrt(12) s / (a T sqrt(n_eff)) (s: residual std after the fit, a: amplitude)."""
+    sigma_w = sqrt(12) s / (a T sqrt(n_eff)) (a: amplitude).  With ``local_noise_var`` (the
+    noise floor's level at the line, as the variance of white noise of that spectral
+    density) s is that and every sample counts (n_eff = n): a strong slow line elsewhere in
+    the residual (runout) does not blur a weak fast one.  Otherwise s is the residual std
+    after the fit and n_eff = n x ``n_eff_per_sample``."""
     def cost(om):
         A = np.column_stack([np.sin(om * t), np.cos(om * t), np.ones_like(t)])
         c, *_ = np.linalg.lstsq(A, x, rcond=None)
@@ -184,8 +188,10 @@ def refine_line(t, x, om0, resol, n_eff_per_sample=1.0):
     rss, amp = cost(om)
     n = len(t)
     T = float(t[-1] - t[0]) or 1e-9
-    s = math.sqrt(rss / n)
-    neff = max(2.0, n * n_eff_per_sample)
+    if local_noise_var is not None:
+        s, neff = math.sqrt(max(float(local_noise_var), 0.0)), float(n)
+    else:
+        s, neff = math.sqrt(rss / n), max(2.0, n * n_eff_per_sample)
     sig = math.sqrt(12.0) * s / (max(amp, 1e-300) * T * math.sqrt(neff))
     return float(om), float(sig), float(amp)
 
@@ -258,7 +264,8 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
                 continue
             taken.append(om[i])
             taken_psd.append(psd[i])
-            f_ref, f_sig, amp = refine_line(t, xd, float(om[i]), resol, frac)
+            f_ref, f_sig, amp = refine_line(t, xd, float(om[i]), resol, frac,
+                                            local_noise_var=float(floor[i]))
             named = name_line(f_ref, f_sig, resol, bases)
             pk = Peak(ch, f_ref, float(ratio[i]), amp, [], f_sig)
             if named is not None:
@@ -267,7 +274,8 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
                 pk.base, pk.harmonic = key, k
                 pk.model_form = key == decl
             (model_form if pk.model_form else peaks).append(pk)
-            if len(taken) >= 6:
+            # the declared term's own lines do not use up the budget of the others
+            if sum(p.channel == ch for p in peaks) >= 6 or len(taken) >= 40:
                 break
         # low-frequency excess (outside peaks): PSD below 0.5 Hz vs the 1-3 Hz floor
         lo = (om > 1.2 * resol) & (om < 2 * np.pi * 0.5)

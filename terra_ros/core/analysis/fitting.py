@@ -136,6 +136,118 @@ def simulation_threads() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
+class ModelFormNuisance:
+    """The declared grouser term's model-form residual, fitted as its own nuisance.
+
+    The declared oscillation (Eq. 5.9: one term per grouser passing) never has exactly the
+    data's shape: an undeclared filter, a grouser profile or a surcharge reading other than
+    the model's leave a comb of lines at every multiple of n_g omega_w in every channel
+    (issue 12).  The nuisance is that the data's k-th grouser harmonic is the model's own
+    k-th harmonic times a complex gain g_k, the same in every channel: the term's harmonic
+    content is off, while its path through the rig to the four channels is the model's.
+    (An undeclared filter is exactly this, g_k = H(k n_g omega_w) - 1.)  The gains are
+    fitted on the train part (weighted by each channel's noise level) and the resulting comb
+    is taken out of every residual on the whole run; undeclared effects are then screened
+    and scored against what is left (variable projection: residuals and Jacobian columns
+    alike, :meth:`Evaluator.project`).  A *free* comb per channel would also take out guide
+    friction, whose signature on a grouser wheel is the ratio of the channels' oscillations
+    (the sinkage is held while the force swings); a common gain leaves that ratio to the
+    screening.  Lines of other clocks (runout at omega_w) are orthogonal to the comb over
+    whole grouser periods.
+
+    Everything is compared within the data's own bandwidth (``band_hz``, from their
+    spectra, :func:`data_bandwidth_hz`): residuals pass a zero-phase low-pass there, and the
+    harmonics reach up to it (at most ``max_harmonics``).
+    """
+
+    def __init__(self, wheel_angle_rad, grouser_count: int, train, max_harmonics: int,
+                 wheel_speed_rad_s: float, max_frequency_rad_s: float, dt: float | None = None,
+                 band_hz: float | None = None, sigma: dict | None = None):
+        self.grouser_count = int(grouser_count)
+        base = self.grouser_count * float(wheel_speed_rad_s)
+        if band_hz is not None:
+            max_frequency_rad_s = min(max_frequency_rad_s, 2 * math.pi * band_hz)
+        k_top = int(max_frequency_rad_s // base) if base > 0 else 0
+        self.harmonics = max(1, min(int(max_harmonics), k_top))
+        self.band_hz = band_hz
+        self.sigma = sigma if sigma is not None else {}
+        self._sos = None
+        if band_hz is not None and dt is not None and band_hz < 0.45 / dt:
+            from scipy import signal
+            self._sos = signal.butter(4, band_hz * 2.0 * dt, output="sos")
+        ang = np.asarray(wheel_angle_rad, float) * self.grouser_count
+        cols = [np.ones_like(ang)]
+        for k in range(1, self.harmonics + 1):
+            cols += [np.sin(k * ang), np.cos(k * ang)]
+        self.basis = np.column_stack(cols)
+        self.train = np.asarray(train, bool)
+        # the constant is fitted with the comb (about the train mean) but never removed: a
+        # mean offset is the soil's to explain
+        self._pinv = np.linalg.pinv(self.basis[self.train])
+
+    def band_limited(self, v: np.ndarray) -> np.ndarray:
+        """Zero-phase low-pass at the data's own bandwidth (identity without one)."""
+        if self._sos is None:
+            return np.asarray(v, float)
+        from scipy import signal
+        return signal.sosfiltfilt(self._sos, np.asarray(v, float), padtype="even")
+
+    def comb(self, v: np.ndarray) -> np.ndarray:
+        """(sin, cos) coefficients of harmonics 1..K of v on the train part, shape (K, 2)."""
+        c = self._pinv @ np.asarray(v, float)[self.train]
+        return c[1:].reshape(-1, 2)
+
+    def gains(self, residual_combs: dict, model_combs: dict) -> np.ndarray:
+        """Common complex gains (alpha_k, beta_k): residual_k ~ alpha_k m_k + beta_k m_k',
+        m_k' the model harmonic shifted by 90 deg, weighted by 1 / sigma_ch^2."""
+        num_a = np.zeros(self.harmonics)
+        num_b = np.zeros(self.harmonics)
+        den = np.zeros(self.harmonics)
+        for ch, e in residual_combs.items():
+            m = model_combs[ch]
+            w = 1.0 / max(self.sigma.get(ch, 1.0), 1e-300) ** 2
+            num_a += w * (e[:, 0] * m[:, 0] + e[:, 1] * m[:, 1])
+            num_b += w * (-e[:, 0] * m[:, 1] + e[:, 1] * m[:, 0])
+            den += w * (m[:, 0] ** 2 + m[:, 1] ** 2)
+        den = np.where(den > 0, den, np.inf)
+        return np.column_stack([num_a / den, num_b / den])
+
+    def _remove_with(self, arrays: dict, model_combs: dict, g: np.ndarray) -> dict:
+        out = {}
+        for ch, w in arrays.items():
+            m = model_combs[ch]
+            cs = g[:, 0] * m[:, 0] - g[:, 1] * m[:, 1]      # sin coefficient of g m
+            cc = g[:, 0] * m[:, 1] + g[:, 1] * m[:, 0]      # cos coefficient
+            out[ch] = w - self.basis[:, 1:] @ np.column_stack([cs, cc]).ravel()
+        return out
+
+    def remove(self, arrays: dict, pred: dict) -> dict:
+        """``arrays`` (residuals or Jacobian columns) band-limited, less the common-gain comb
+        of the model ``pred`` that best fits them on the train part."""
+        w = {ch: self.band_limited(v) for ch, v in arrays.items()}
+        mc = self.model_combs(pred)
+        g = self.gains({ch: self.comb(v) for ch, v in w.items()}, mc)
+        return self._remove_with(w, mc, g)
+
+    def model_combs(self, pred: dict) -> dict:
+        return {ch: self.comb(self.band_limited(v)) for ch, v in pred.items()}
+
+    def describe(self, residuals: dict, pred: dict) -> dict:
+        """The fitted gains (the data's grouser harmonics over the model's) and, per channel,
+        the RMS of the comb taken out (the declared term's model-form residual, not an
+        undeclared effect)."""
+        w = {ch: self.band_limited(v) for ch, v in residuals.items()}
+        mc = self.model_combs(pred)
+        g = self.gains({ch: self.comb(v) for ch, v in w.items()}, mc)
+        taken = {ch: w[ch] - v for ch, v in self._remove_with(w, mc, g).items()}
+        ratio = (1.0 + g[:, 0]) + 1j * g[:, 1]
+        return {"base": f"n_g*omega_w, n_g = {self.grouser_count}", "harmonics": self.harmonics,
+                "band_hz": self.band_hz,
+                "data_over_model": [{"harmonic": k + 1, "gain": float(abs(r)),
+                                     "phase_rad": float(np.angle(r))} for k, r in enumerate(ratio)],
+                "rms_taken_out": {ch: float(np.std(v[self.train])) for ch, v in taken.items()}}
+
+
 class Evaluator:
     """Runs predictions for a :class:`RunData`; holds the train/held-out split and weights."""
 
@@ -163,6 +275,8 @@ class Evaluator:
         self.independence = {ch: independent_fraction(data.channels[ch][usable]) for ch in CHANNELS}
         self.progress = progress or (lambda msg: None)
         self.n_sims = 0
+        #: the declared term's model-form nuisance (None until :func:`fit_declared` sets it)
+        self.nuisance = None
         self._count_lock = threading.Lock()
         self._pool = None
 
@@ -215,36 +329,53 @@ class Evaluator:
             return None
         return out
 
-    def predict_many(self, families, thetas_list) -> list:
+    def predict_many(self, families, thetas_list, pairs: bool = False) -> list:
         """``predict`` for several parameter sets, in threads (same results as one by one:
-        each simulation is independent and deterministic)."""
+        each simulation is independent and deterministic).  ``pairs``: thetas_list holds
+        (families, thetas) pairs and ``families`` is ignored."""
+        jobs = list(thetas_list) if pairs else [(families, th) for th in thetas_list]
         n_thr = simulation_threads()
-        if n_thr == 1 or len(thetas_list) < 2:
-            return [self.predict(families, th) for th in thetas_list]
+        if n_thr == 1 or len(jobs) < 2:
+            return [self.predict(f, th) for f, th in jobs]
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=n_thr)
-        return list(self._pool.map(lambda th: self.predict(families, th), thetas_list))
+        return list(self._pool.map(lambda job: self.predict(*job), jobs))
+
+    def raw_residuals(self, pred) -> dict:
+        """measured - predicted, before the model-form nuisance is taken out."""
+        return {ch: self.meas[ch] - pred[ch] for ch in CHANNELS}
 
     def residuals(self, pred) -> dict:
-        return {ch: self.meas[ch] - pred[ch] for ch in CHANNELS}
+        """measured - predicted, with the declared term's model-form nuisance taken out when
+        one is active (:class:`ModelFormNuisance`); every fit and score uses these."""
+        r = self.raw_residuals(pred)
+        return self.nuisance.remove(r, pred) if self.nuisance is not None else r
+
+    def project(self, cols: list[dict], pred) -> list[dict]:
+        """Finite-difference columns in the space the residuals live in (the nuisance's
+        comb at ``pred`` removed, as from the residuals)."""
+        if self.nuisance is None:
+            return cols
+        return [self.nuisance.remove(c, pred) for c in cols]
 
     # -- criteria --------------------------------------------------------------------------------
     def rms(self, pred, mask) -> dict:
-        return {ch: float(np.sqrt(np.mean((self.meas[ch][mask] - pred[ch][mask]) ** 2)))
-                for ch in CHANNELS}
+        r = self.residuals(pred)
+        return {ch: float(np.sqrt(np.mean(r[ch][mask] ** 2))) for ch in CHANNELS}
 
     def criterion(self, pred, mask, k: int) -> float:
         """BIC-type score on ``mask``: sum_ch n_eff_ch ln(MSE_ch) + k ln(n_eff) (lower is
         better); n_eff_ch from each channel's own residual spectrum (:meth:`n_eff`)."""
         s = 0.0
+        r = self.residuals(pred)
         for ch in CHANNELS:
-            mse = float(np.mean((self.meas[ch][mask] - pred[ch][mask]) ** 2))
+            mse = float(np.mean(r[ch][mask] ** 2))
             s += self.n_eff(mask, ch) * math.log(max(mse, 1e-300))
         return s + k * math.log(self.n_eff(mask))
 
     def weighted_cost(self, pred, mask) -> float:
-        return sum(float(np.mean((self.meas[ch][mask] - pred[ch][mask]) ** 2)) / self.sigma[ch] ** 2
-                   for ch in CHANNELS)
+        r = self.residuals(pred)
+        return sum(float(np.mean(r[ch][mask] ** 2)) / self.sigma[ch] ** 2 for ch in CHANNELS)
 
     # -- linear algebra helpers --------------------------------------------------------------------
     def stack(self, arrays: dict, mask, counted: bool = False) -> np.ndarray:
@@ -272,7 +403,7 @@ class Evaluator:
             fam = families[fi]
             custom = getattr(fam, "make_columns", None)
             if custom is not None:
-                cols += custom(self, families, thetas, pred)
+                cols += custom(self, families, thetas, pred)   # projected below, as all
                 continue
             for j in range(fam.n_params):
                 h = fam.step[j]
@@ -287,7 +418,7 @@ class Evaluator:
                     cols.append({ch: np.zeros(self.data.n) for ch in CHANNELS})
                 else:
                     cols.append({ch: (p[ch] - pred[ch]) / h for ch in CHANNELS})
-        return cols
+        return self.project(cols, pred)
 
     def solve(self, families, thetas, pred, cols, free: list[int], mask, lam=1e-6):
         """One (damped) Gauss-Newton step for the parameters of families ``free``."""
@@ -404,12 +535,70 @@ def fit_declared(ev: Evaluator) -> tuple[BaseFamily, np.ndarray, dict]:
             raise ValueError("the declared model does not simulate at the measured operating point")
     ev.progress("fitting the declared model (Gauss-Newton on the time series)")
     thetas, pred = ev.gauss_newton([base], [th], [0], ev.train, iters=3, pred=pred)
+    if dyn and ev.data.declared.wheel.has_grousers:
+        # the grouser term's shape error becomes a nuisance of its own; its amplitude and
+        # phase stay where this fit put them (the comb would take them over otherwise)
+        ev.progress("fitting the declared grouser term's model-form residual (harmonics of "
+                    "n_g omega_w) as a nuisance")
+        ev.nuisance = grouser_nuisance(ev)
+        base.prior_mean[4:6] = thetas[0][4:6]
+        base.prior_sigma[4:6] = 1e-3
     # MAP with honest weights: noise level and effective samples from this residual, then
     # two more steps (the prior now weighs against what the data are really worth)
     ev.set_noise_from(pred)
     thetas, pred = ev.gauss_newton([base], thetas, [0], ev.train, iters=2, pred=pred)
     ev.set_noise_from(pred)
     return base, thetas[0], pred
+
+
+#: model-form nuisance harmonics of n_g omega_w: at most this many, and only up to this
+#: frequency (the band where the comb of a step-like grouser term still carries energy)
+NUISANCE_MAX_HARMONICS = 40
+NUISANCE_MAX_HZ = 60.0
+
+
+#: the data's bandwidth: where the measured channels' noise floor has fallen this far (dB)
+#: below its level at 0.5-2 Hz
+BANDWIDTH_DROP_DB = 20.0
+
+
+def bandwidth_hz(x, dt: float, drop_db: float = BANDWIDTH_DROP_DB) -> float | None:
+    """Bandwidth a measured series carries, from its own spectrum (nothing declared): the
+    lowest frequency above 2 Hz at which its median-smoothed periodogram has fallen
+    ``drop_db`` below its 0.5-2 Hz level (None: it never falls that far)."""
+    from scipy import ndimage
+
+    x = np.asarray(x, float)
+    n = len(x)
+    if n < 64:
+        return None
+    i = np.arange(n)
+    x = (x - np.polyval(np.polyfit(i, x, 1), i)) * np.hanning(n)
+    P = np.abs(np.fft.rfft(x)) ** 2
+    f = np.fft.rfftfreq(n, dt)
+    floor = ndimage.median_filter(P, size=51, mode="mirror")
+    ref_band = (f > 0.5) & (f < 2.0)
+    if not ref_band.any():
+        return None
+    ref = float(np.median(floor[ref_band]))
+    low = np.nonzero((f > 2.0) & (floor < ref * 10 ** (-drop_db / 10)))[0]
+    return float(f[low[0]]) if len(low) else None
+
+
+def data_bandwidth_hz(ev: Evaluator) -> float | None:
+    """The narrowest bandwidth of the measured channels (:func:`bandwidth_hz`): an
+    undeclared low-pass shows up here, and model content above it cannot be in the data."""
+    found = [bandwidth_hz(ev.data.channels[ch][ev.used], ev.data.dt) for ch in CHANNELS]
+    found = [b for b in found if b is not None]
+    return min(found) if found else None
+
+
+def grouser_nuisance(ev: Evaluator) -> ModelFormNuisance:
+    d = ev.data
+    top = 2 * math.pi * min(NUISANCE_MAX_HZ, 0.45 / d.dt)
+    return ModelFormNuisance(d.wheel_angle_rad, d.declared.wheel.grouser_count, ev.train,
+                             NUISANCE_MAX_HARMONICS, d.wheel_speed, top, dt=d.dt,
+                             band_hz=data_bandwidth_hz(ev), sigma=ev.sigma)
 
 
 def soil_posterior(ev: Evaluator, base: BaseFamily, theta, pred) -> dict:

@@ -162,6 +162,16 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
             L.append(f"| {p['channel']} | {p['frequency_rad_s']:.4g} +- {p['frequency_sigma_rad_s']:.2g} "
                      f"| {lab} | {_fmt(p['amplitude'], p['channel'])} |")
         L.append("")
+    nu = j.get("model_form_nuisance")
+    if nu:
+        band = f"{nu['band_hz']:.3g} Hz" if nu.get("band_hz") else "the whole band"
+        L += [f"The declared grouser term's shape error was fitted as a nuisance before any "
+              f"undeclared effect was screened: the data's harmonics 1-{nu['harmonics']} of "
+              f"{nu['base']} are the model's times a gain common to all channels, compared "
+              f"within the data's own bandwidth ({band}, from their spectra). Data over model, "
+              "per harmonic: " + ", ".join(f"x{g['harmonic']} {g['gain']:.3g} at "
+                                            f"{g['phase_rad']:+.2f} rad" for g in nu["data_over_model"][:6])
+              + ". RMS held-out figures below are after it.", ""]
     L += ["| channel | held-out RMS before | after | ratio |", "|---|---|---|---|"]
     for ch in CHANNELS:
         b, a = j["rms_before"][ch], j["rms_after"][ch]

@@ -15,6 +15,7 @@
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -106,7 +107,7 @@ def _screen_at(ev, fams, thetas, pred, base_cols, cand, theta_start):
 def _refine_realisation(ev, fams, thetas, pred, cand):
     """One more linear step for the knot values of a stochastic candidate from the whole
     simulation (train knots on the train part, held-out knots on the held-out part)."""
-    cols = cand.make_columns(ev, fams, thetas, pred)
+    cols = ev.project(cand.make_columns(ev, fams, thetas, pred), pred)
     use = ~cand.in_test
     th = [t.copy() for t in thetas]
     lin = pred
@@ -121,6 +122,27 @@ def _refine_realisation(ev, fams, thetas, pred, cand):
     if p is None or ev.weighted_cost(p, ev.used) >= ev.weighted_cost(pred, ev.used):
         return thetas, pred
     return th, p
+
+
+def _rescore_whole(ev, fams, thetas, pred, H_cur, k_cur, results):
+    """Replace each result's linearised held-out score by that of the whole simulation at
+    its solution (in place); returns (H_cur, pred, thetas) of the declared model, after its
+    own Gauss-Newton step when that lowers the train cost (the reference every candidate is
+    judged against, so that no candidate is credited with the base's step)."""
+    base_cols = ev.columns(fams, thetas, pred, [0])
+    d = ev.solve(fams, thetas, pred, base_cols, [0], ev.train)
+    th_null = [t.copy() for t in thetas]
+    th_null[0] = th_null[0] + d[0]
+    sims = ev.predict_many(fams, [th_null]) + ev.predict_many(
+        None, [(fams + [r[1]], r[2]) for r in results], pairs=True)
+    p_null = sims[0]
+    if p_null is not None and ev.weighted_cost(p_null, ev.train) < ev.weighted_cost(pred, ev.train):
+        thetas, pred = th_null, p_null
+        H_cur = min(H_cur, ev.criterion(p_null, ev.test, k_cur))
+    for i, (r, p) in enumerate(zip(list(results), sims[1:])):
+        H = ev.criterion(p, ev.test, r[4]) if p is not None else math.inf
+        results[i] = (H,) + tuple(r[1:5]) + ((ev.rms(p, ev.test) if p is not None else r[5]),)
+    return H_cur, pred, thetas
 
 
 def _solve_plain(ev, pred, cols, mask):
@@ -155,6 +177,13 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             velocity = np.gradient(pred0["sinkage_m"], data.dt)
     say("diagnosing the residuals (spectra, trends, steps, state dependence)")
     diag0 = diagnose(data, ev.residuals(pred0), ev.used, dyn_part, velocity, ev.independence)
+    nuisance = None
+    if ev.nuisance is not None:
+        # the comb the nuisance took out, listed as the declared term's model-form residual
+        raw = ev.raw_residuals(pred0)
+        nuisance = ev.nuisance.describe(raw, pred0)
+        diag0.model_form = diagnose(data, raw, ev.used, independence=ev.independence).model_form \
+            + diag0.model_form
     cands = build_candidates(data, diag0, ev)
     say(f"candidates the diagnosis points to: {', '.join(c.name for c in cands) or 'none'}")
     chosen, screened = [], []
@@ -181,7 +210,14 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             g = getattr(r[1], "group", r[1].key)
             if g not in best_in_group or r[3] < best_in_group[g][3]:
                 best_in_group[g] = r
-        results = sorted(best_in_group.values(), key=lambda r: r[0])
+        results = list(best_in_group.values())
+        if ev.nuisance is not None:
+            # grouser wheel: the contact is not smooth in the sinkage (grousers enter and
+            # leave), so a linearised held-out score can be far off either way; each group's
+            # winner is scored on the whole simulation at its linearised solution instead,
+            # against the declared model's own step alone (a base step is not an effect)
+            H_cur, pred, thetas = _rescore_whole(ev, fams, thetas, pred, H_cur, k_cur, results)
+        results = sorted(results, key=lambda r: r[0])
         for H, cand, th_try, _, k, rms_lin in results:
             screened.append({"round": rnd + 1, "name": cand.name, "kind": cand.kind,
                              "delta_H_linearised": H - H_cur,
@@ -223,6 +259,9 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
     rms_before = ev.rms(pred0, ev.test)
     rms_after = ev.rms(pred, ev.test)
     diag1 = diagnose(data, ev.residuals(pred), ev.used, independence=ev.independence) if chosen else diag0
+    if chosen and nuisance is not None:
+        diag1.model_form = diagnose(data, ev.raw_residuals(pred), ev.used,
+                                    independence=ev.independence).model_form + diag1.model_form
     effects = []
     for c, th in zip(fams[1:], thetas[1:]):
         d = c.describe(th, data)
@@ -252,6 +291,7 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
                            "fitted_with_effects": base.soil_summary(thetas[0]),
                            "soil_posterior": posterior},
         "model_form_residuals": [p.as_dict() for p in diag1.model_form],
+        "model_form_nuisance": nuisance,
         "split": {"train_s": [settle_s, ev.split_s], "held_out_s": [ev.split_s, float(ev.t_rel[-1])],
                   "n_eff_held_out": ev.n_eff_test,
                   "n_eff_held_out_per_channel": {ch: ev.n_eff(ev.test, ch) for ch in CHANNELS},
