@@ -13,7 +13,15 @@ wheel at 15 N and a 16x10 grouser wheel at 48 N, 1 kHz, ``--duration`` s.
 With ``--accuracy`` it also prints accuracy/consistency for the target cases (priors off
 the truth) and the observability of (phi, K); ``--bundled`` estimates every bundled bag.
 
+``--bag BAG [BAG ...]``: ``terra-ros estimate BAG --json`` itself, in this process, streamed
+(the default) and ``--no-stream`` (the whole bag read first, then estimate_arrays with its
+10 Hz history: the command before streaming) in the same run: the command's own real-time
+factor (estimation only, the bag's reading apart), the streamed one with reading, and the
+wall time of the whole call (median, min-max of ``--repeat``).  Make 1 kHz bags with e.g.
+``terra-ros record --config config/smooth_wheel.yaml --slip 0.5 --duration 30 --out B``.
+
 Run: .venv/bin/python benchmarks/bench_estimator.py [--duration 20] [--repeat 3] [--accuracy]
+     .venv/bin/python benchmarks/bench_estimator.py --bag B1 B2 --repeat 3
 """
 from __future__ import annotations
 
@@ -56,7 +64,11 @@ def main() -> None:
     ap.add_argument("--accuracy", action="store_true", help="also print accuracy/consistency")
     ap.add_argument("--bundled", action="store_true",
                     help="also estimate every bundled bag (bags/) and compare with its /sim/truth")
+    ap.add_argument("--bag", nargs="+", metavar="BAG", help="time `terra-ros estimate BAG` only")
+    ap.add_argument("--params", metavar="FILE", help="estimator parameters YAML for --bag")
     args = ap.parse_args()
+    if args.bag:
+        return cli_bags(args.bag, args.repeat, args.params)
     if args.accuracy:
         accuracy()
     if args.bundled:
@@ -91,6 +103,51 @@ def main() -> None:
               f"({share['new'].min():.1f}-{share['new'].max():.1f}), old "
               f"{np.median(share['old']):.1f} % ({share['old'].min():.1f}-{share['old'].max():.1f}); "
               f"new/old {np.median(share['new']) / np.median(share['old']):.2f}")
+
+
+def cli_bags(paths, repeat: int, params=None) -> None:
+    """`terra-ros estimate BAG --json` streamed and --no-stream, in this process."""
+    import contextlib
+    import io
+    import json
+
+    from terra_ros.cli import main as cli
+    extra = ["--params", params] if params else []
+    print(f"terra-ros estimate BAG --json{' --params ' + params if params else ''}: "
+          f"{repeat} runs each; load average {os.getloadavg()[0]:.1f}")
+    for path in paths:
+        res = {}
+        for mode, flag in (("streamed", []), ("--no-stream", ["--no-stream"])):
+            rows = []
+            for _ in range(repeat):
+                buf = io.StringIO()
+                t0, c0 = time.perf_counter(), time.process_time()
+                with contextlib.redirect_stdout(buf):
+                    rc = cli(["estimate", path, "--json", "--no-progress"] + flag + extra)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                if rc != 0:
+                    raise SystemExit(f"estimate {path} failed")
+                out = json.loads(buf.getvalue())
+                rows.append((out["realtime_factor"], out.get("realtime_factor_with_reading"),
+                             out["duration_s"] / wall, out, out["duration_s"] / cpu))
+            res[mode] = rows
+            est = np.array([r[0] for r in rows])
+            whole = np.array([r[2] for r in rows])
+            read = [r[1] for r in rows if r[1] is not None]
+            print(f"  {Path(path).name} {mode:<12} {rows[0][3]['duration_s']:.0f} s: estimation "
+                  f"{np.median(est):.0f}x ({est.min():.0f}-{est.max():.0f})"
+                  + (f", with reading {np.median(read):.0f}x" if read else "")
+                  + f", whole call {np.median(whole):.0f}x ({whole.min():.0f}-{whole.max():.0f}); "
+                  f"whole call by CPU time {np.median([r[4] for r in rows]):.0f}x")
+        a, b = res["streamed"][0][3], res["--no-stream"][0][3]
+        same = {k: v for k, v in a.items() if not k.startswith("realtime")} == \
+            {k: v for k, v in b.items() if not k.startswith("realtime")}
+        ratio = np.median([r[0] for r in res["streamed"]]) / np.median([r[0] for r in res["--no-stream"]])
+        wratio = np.median([r[2] for r in res["streamed"]]) / np.median([r[2] for r in res["--no-stream"]])
+        cratio = np.median([r[4] for r in res["streamed"]]) / np.median([r[4] for r in res["--no-stream"]])
+        print(f"    streamed/--no-stream: estimation {ratio:.2f}, whole call {wratio:.2f} "
+              f"(by CPU {cratio:.2f}); "
+              f"same result: {same}")
 
 
 def _truth(cfg, blk, t, phase):

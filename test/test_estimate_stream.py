@@ -22,7 +22,8 @@ BUNDLED = ("smooth_W15_i050", "g16x10_W48_i035")
 def _estimate_json(capsys, *argv) -> dict:
     assert main(["estimate", *map(str, argv), "--json", "--no-progress"]) == 0
     out = json.loads(capsys.readouterr().out)
-    out.pop("realtime_factor")                # a timing
+    out.pop("realtime_factor")                # timings
+    out.pop("realtime_factor_with_reading")
     return out
 
 

@@ -198,6 +198,7 @@ def _run_streamed(args, params):
     csv_tmp = None
     progress = _Progress(not args.no_progress)
     t0 = time.perf_counter()
+    t_est = 0.0                     # the estimator's share of the wall time (reading apart)
     try:
         for chunk in stream:
             if feed is None:
@@ -221,10 +222,14 @@ def _run_streamed(args, params):
                                  keep_history=False, on_estimate=on_est,
                                  total=stream.expected_samples)
                 first = measured
+            t1 = time.perf_counter()
             feed.feed([chunk[f] for f in SAMPLE_FIELDS])
+            t_est += time.perf_counter() - t1
         if feed is None:
             return None
+        t1 = time.perf_counter()
         final, _ = feed.finish()
+        t_est += time.perf_counter() - t1
         # a channel NaN in the first chunk but finite later is measured for the whole-bag
         # path (CONTRACT "Channels not measured"): then read it whole
         if channels is None and first != tuple(ch for ch in CHANNELS
@@ -251,17 +256,22 @@ def _run_streamed(args, params):
         raise CommandError(f"{args.bag}: no sample was usable (all rejected: non-finite, "
                            "out of order, or outside the model's domain)")
     duration = float(stream.last_t_s - stream.first_t_s)
-    rtf = duration / wall if wall > 0 else float("inf")
-    return final, feed.est, duration, rtf, stream.samples, list(stream.diagnostics)
+    rtf = duration / t_est if t_est > 0 else float("inf")
+    rtf_read = duration / wall if wall > 0 else float("inf")
+    return final, feed.est, duration, rtf, stream.samples, list(stream.diagnostics), rtf_read
 
 
-def _report(args, final, est, duration: float, rtf: float, samples: int, diagnostics) -> int:
+def _report(args, final, est, duration: float, rtf: float, samples: int, diagnostics,
+            rtf_with_reading: float | None = None) -> int:
+    """Print the result.  ``rtf``: data duration / wall time of the estimation (the bag's
+    reading apart, as before streaming); ``rtf_with_reading``: streamed, reading included."""
     level, reason = est.health(now=est._last_sample_wall)
     out = {"estimates": {n: {"value": final.values[n][0], "std": final.values[n][1],
                              "unit": ESTIMATE_UNITS[n],
                              "observability": final.observability.get(n)}
                          for n in NAMES if n in final.values},
-           "duration_s": duration, "realtime_factor": rtf, "samples": samples,
+           "duration_s": duration, "realtime_factor": rtf,
+           "realtime_factor_with_reading": rtf_with_reading, "samples": samples,
            "held": list(final.held), "t_s": final.t_s, "diagnostics": list(diagnostics),
            "health": {"level": level, "message": reason, "soil_changes": est.soil_changes,
                       "channel_faults": dict(est.faults)},
@@ -269,8 +279,10 @@ def _report(args, final, est, duration: float, rtf: float, samples: int, diagnos
     if args.json:    # strict JSON: an undefined number is null, never NaN
         print(json.dumps(_strict(out), allow_nan=False))
     else:
+        read = (f" ({rtf_with_reading:.0f}x with reading the bag, streamed)"
+                if rtf_with_reading is not None else "")
         print(f"{args.bag}: {samples} samples, {duration:.2f} s, "
-              f"estimated at {rtf:.0f}x real time")
+              f"estimated at {rtf:.0f}x real time{read}")
         for n, e in out["estimates"].items():
             ob = e["observability"]
             ob = f"  (posterior/prior std {ob:.2g})" if ob is not None else ""
