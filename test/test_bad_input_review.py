@@ -1,6 +1,9 @@
 """Bad input found in review: each case once crashed with a traceback or gave silent garbage.
 
-Real files (presets, bags written by bagio), real `terra-ros` subprocesses.
+Real files (presets, bags written by bagio), the real `terra-ros` command: in this process
+through `terra_ros.cli.main` (what the console script calls; saves a Python start per case),
+and as the installed entry point in a subprocess where a case needs its own process (replay
+and demo start ROS, one record case relies on a timeout).
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cli_inproc import run_cli
 
 from terra_ros.core import bagio
 from terra_ros.core.config import ConfigError, config_from_contract_yaml, contract_config_dict, load_config
@@ -26,9 +30,15 @@ SMOOTH = REPO / "config" / "smooth_wheel.yaml"
 CLI = [str(Path(sys.executable).with_name("terra-ros"))]   # the installed entry point
 
 
-def cli(*argv, timeout=120):
+def cli_exe(*argv, timeout=120):
+    """The installed entry point in its own process."""
     return subprocess.run(CLI + [str(a) for a in argv], capture_output=True, text=True,
                           timeout=timeout, cwd=REPO)
+
+
+def cli(*argv):
+    """`terra-ros ARGV` in this process (cli_inproc.run_cli)."""
+    return run_cli(argv)
 
 
 def assert_one_line_error(r, needle):
@@ -237,7 +247,7 @@ def test_negative_seed_is_one_line(tmp_path):
 def test_record_refuses_a_run_that_cannot_fit_in_memory(tmp_path):
     """`record --duration 1e9` simulated until memory ran out (sim had the cap, record not)."""
     for extra in (("--duration", 1e9), ("--duration", 1, "--settle", 1e9)):
-        r = cli("record", "--config", SMOOTH, "--out", tmp_path / "b", *extra, timeout=30)
+        r = cli_exe("record", "--config", SMOOTH, "--out", tmp_path / "b", *extra, timeout=30)
         assert_one_line_error(r, "samples, more than")
     assert not (tmp_path / "b").exists()
 
@@ -246,14 +256,14 @@ def test_record_refuses_a_run_that_cannot_fit_in_memory(tmp_path):
                                        ("--wait-for-subscribers", -1)])
 def test_replay_timing_options_must_be_non_negative(block, tmp_path, opt, value):
     path = write(tmp_path, "b", block, contract_config_dict(load_config(SMOOTH)))
-    assert_one_line_error(cli("replay", path, opt, value), opt)
+    assert_one_line_error(cli_exe("replay", path, opt, value), opt)
 
 
 @pytest.mark.parametrize("argv,needle", [(("--seed", -1), "--seed"), (("--rate", 1e9), "--rate"),
                                          (("--prior-kphi", "nan"), "--prior-kphi")])
 def test_demo_refuses_what_wheel_sim_would_refuse(argv, needle):
     """The node's one-line reason went to its log: the demo said only 'a node exited'."""
-    assert_one_line_error(cli("demo", *argv), needle)
+    assert_one_line_error(cli_exe("demo", *argv), needle)
 
 
 @pytest.mark.parametrize("duration", [1e-300, 0.0005, 0.002])

@@ -1,4 +1,5 @@
-"""`terra-ros sim` as a user runs it: a subprocess of the installed console script."""
+"""`terra-ros sim` as a user runs it: a subprocess of the installed console script (the bad
+input cases, which end before any work, run through the same ``cli.main`` in this process)."""
 from __future__ import annotations
 
 import json
@@ -113,15 +114,10 @@ BAD = [
 
 @pytest.fixture(scope="module")
 def bad_runs(tmp_path_factory):
-    """All bad-input runs at once (each is a short-lived process; they overlap on the cores)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    def one(case):
-        name, argv, _ = case
-        return name, sim(*argv(tmp_path_factory.mktemp("bad")))
-
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(pool.map(one, BAD))
+    """All bad-input runs, in this process through terra_ros.cli.main (cli_inproc)."""
+    from cli_inproc import run_cli
+    return {name: run_cli(["sim", *argv(tmp_path_factory.mktemp("bad"))])
+            for name, argv, _ in BAD}
 
 
 @pytest.mark.parametrize("name,argv,needle", BAD, ids=[b[0] for b in BAD])

@@ -100,8 +100,9 @@ def test_record_slip_steps_soil_override_and_log_rate(tmp_path):
     (["--slip", 1.5], "run.slip"),
 ])
 def test_record_bad_arguments_one_line(tmp_path, args, needle):
+    from cli_inproc import run_cli      # ends before any work: no process of its own needed
     out = tmp_path / "x"
-    r = terra(["record", "--config", SMOOTH, "--duration", 0.2, "--out", out, *args])
+    r = run_cli(["record", "--config", SMOOTH, "--duration", 0.2, "--out", out, *args])
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert needle in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
     assert not out.exists()
