@@ -198,3 +198,71 @@ def test_options_grouped_and_flat_load_the_same():
         EstimatorParams.from_dict({"noise": {"eta_prior_std": 0.2}})
     shipped = EstimatorParams.from_yaml("config/estimator.yaml")
     assert shipped == EstimatorParams()
+
+
+def test_rig_sinkage_is_the_testbeds_vertical_dynamics():
+    """Sinkage not measured: the declared rig (CONTRACT rig: load, moving mass, damping)
+    driven by the measured normal force gives the testbed's sinkage up to a constant
+    (M z'' = W - Fz - C z'); one sample at a time (with lost samples held) and the array
+    path give the same numbers."""
+    from terra_ros.core.estimator.measurement import RigSinkage
+    d = _draw(61, wheel="grouser", filtered=False)
+    cfg, blk = synth.simulate_source(d, duration_s=3.0)
+    decl = synth.declared_config(synth.contract_document(cfg, d))
+    assert (decl.rig.moving_mass_kg, decl.rig.damping_Ns_per_m) == (cfg.rig.moving_mass_kg,
+                                                                     cfg.rig.damping_Ns_per_m)
+    zeta = RigSinkage(decl, 0.0).run(blk.normal_force_N)
+    z = blk.sinkage_m
+    settle = slice(1000, None)
+    assert np.ptp(z[settle]) > 5e-4                      # the grousers make the wheel bounce
+    offset = z[settle] - zeta[settle]
+    assert np.std(offset) < 0.05 * np.std(z[settle]), (np.std(offset), np.std(z[settle]))
+    assert abs(np.mean(offset) - cfg.rig.initial_sinkage_m) < 2e-4   # the start, not a drift
+    # per sample == array, also with a lost sample (Fz held over two periods)
+    fz = blk.normal_force_N[:400]
+    periods = np.ones(400, int); periods[200] = 2
+    a, b = RigSinkage(decl, 0.0), RigSinkage(decl, 0.0)
+    one = np.array([a.step(float(f), int(k)) for f, k in zip(fz, periods)])
+    np.testing.assert_allclose(b.run(fz, periods), one, rtol=0, atol=1e-15)
+    c = RigSinkage(decl, 0.0)
+    np.testing.assert_allclose(np.concatenate([c.run(fz[:150]), c.run(fz[150:])]),
+                               RigSinkage(decl, 0.0).run(fz), rtol=1e-12, atol=1e-15)
+
+
+def test_grouser_source_without_dynamic_coefficients_is_not_biased():
+    """A contract-only grouser source (no dynamic coefficients: the consumer's choice) with
+    drawbar pull NaN: the ripple's prior scale comes from the declared grousers' passive
+    stress, and k'phi is within 15 % with the truth inside +-2 sigma.  Without that
+    (grouser_kg_prime_prior 0: a prior of the density term's few Pa) the same draw is
+    biased by more than 15 %, outside 3 sigma."""
+    rng = np.random.default_rng(20261218)              # draw 12 of bench_estimator_draws
+    d = [synth.draw_source(rng) for _ in range(13)][12]
+    assert d.wheel == "grouser"
+    cfg, blk = synth.simulate_source(d, duration_s=DURATION)
+    decl = synth.declared_config(synth.contract_document(cfg, d))
+    assert decl.dynamic.kg_prime == 0.0
+    arrays = synth.drop_channels(blk, "dp_nan")
+    final, _ = estimate_arrays(decl, arrays)
+    err, zsc = _kphi(cfg, final)
+    assert abs(err) < 0.15 and abs(zsc) <= 2.0, final.values["kphi_prime"]
+    blind, _ = estimate_arrays(decl, arrays, EstimatorParams(grouser_kg_prime_prior=0.0))
+    err0, zsc0 = _kphi(cfg, blind)
+    assert abs(err0) > 0.15 and abs(zsc0) > 3.0, blind.values["kphi_prime"]
+
+
+def test_eta_as_a_consider_state_widens_kphi_without_moving():
+    """eta_without_sinkage off: eta is carried as a consider state (Schmidt update): its
+    mean stays at the prior, its variance only grows by the process noise, and its
+    uncertainty widens k'phi's std compared with eta fixed (not a state at all)."""
+    d = _draw(71, wheel="smooth", filtered=False)
+    cfg, blk = synth.simulate_source(d, duration_s=3.0)
+    decl = synth.declared_config(synth.contract_document(cfg, d))
+    arrays = synth.drop_channels(blk, "no_sinkage")
+    p = EstimatorParams()
+    cons, _ = estimate_arrays(decl, arrays, EstimatorParams(eta_without_sinkage=False))
+    fixed, _ = estimate_arrays(decl, arrays, EstimatorParams(estimate_eta=False))
+    eta, seta = cons.values["eta"]
+    assert eta == pytest.approx(decl.contact.eta, abs=1e-9)
+    assert p.eta_prior_std <= seta <= math.hypot(p.eta_prior_std, p.q_eta * 3.0) + 1e-9
+    assert cons.observability["eta"] == 1.0
+    assert cons.values["kphi_prime"][1] > 1.1 * fixed.values["kphi_prime"][1]
