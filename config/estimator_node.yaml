@@ -13,7 +13,7 @@
     pair_window_s: 2.0                 # an incomplete stamp this far behind a complete one is dropped
     early_buffer: 20000                # samples kept until /testbed/config arrives (DDS matches it in any order)
     drain_budget: 2000                 # queued measurement messages taken per poll
-    poll_period_s: 0.02                # the measurement queues are taken every 20 ms (steady clock)
+    poll_period_s: 0.05                # the measurement queues are taken every 50 ms (steady clock)
     qos_depth: 2000                    # history depth of the measurement subscriptions
     diagnostics_name: ""               # '' = terra_ros + the node's full name (terra_ros/fl/estimator)
     use_sim_time: false                # true with a /clock source (wheel_sim publish_clock, bag --clock)

@@ -936,6 +936,24 @@ class _NotFast(Exception):
     pass
 
 
+def _mcap_string(b, o: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", b, o)
+    return b[o + 4:o + 4 + n].decode(), o + 4 + n
+
+
+def _mcap_schema(b, body: int) -> tuple[int, str]:
+    """(schema id, name) of an MCAP Schema record's body."""
+    (sid,) = struct.unpack_from("<H", b, body)
+    return sid, _mcap_string(b, body + 2)[0]
+
+
+def _mcap_channel(b, body: int) -> tuple[int, int, str, str]:
+    """(channel id, schema id, topic, message encoding) of an MCAP Channel record's body."""
+    cid, sid = struct.unpack_from("<HH", b, body)
+    topic, o = _mcap_string(b, body + 4)
+    return cid, sid, topic, _mcap_string(b, o)[0]
+
+
 def _collect_fast(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict] | None:
     """The same as :func:`_collect_rosbags` for a well-formed single-file MCAP bag, ~3x faster.
 
@@ -945,8 +963,7 @@ def _collect_fast(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict] 
     """
     from binascii import crc32
     contract, optional, sim_topics = _wheel_names(prefix)
-    u16, u32, u64 = struct.Struct("<H").unpack_from, struct.Struct("<I").unpack_from, \
-        struct.Struct("<Q").unpack_from
+    u16, u64 = struct.Struct("<H").unpack_from, struct.Struct("<Q").unpack_from
     try:
         meta = yaml.load((p / "metadata.yaml").read_text(), Loader=_YAML_LOADER)
         meta = meta["rosbag2_bagfile_information"]
@@ -978,10 +995,6 @@ def _collect_fast(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict] 
     raws: dict[str, list] = {t: [] for t in wanted}
     times: dict[str, list] = {t: [] for t in wanted}
 
-    def string(b, o):
-        (n,) = u32(b, o)
-        return b[o + 4:o + 4 + n].decode(), o + 4 + n
-
     def scan(b, pos: int, end: int, top: bool) -> None:
         while pos < end:
             op = b[pos]
@@ -995,12 +1008,10 @@ def _collect_fast(p: Path, wanted: list, prefix: str = "") -> tuple[dict, dict] 
                     raws[topic].append(b[body + 22:nxt])
                     times[topic].append(u64(b, body + 6)[0])
             elif op == 0x03:
-                (sid,) = u16(b, body)
-                schema_names[sid], _ = string(b, body + 2)
+                sid, name = _mcap_schema(b, body)
+                schema_names[sid] = name
             elif op == 0x04:
-                cid, sid = u16(b, body)[0], u16(b, body + 2)[0]
-                topic, o = string(b, body + 4)
-                enc, _ = string(b, o)
+                cid, sid, topic, enc = _mcap_channel(b, body)
                 if topic in topics:
                     if enc != "cdr" or schema_names.get(sid) != types[topic]:
                         raise _NotFast
@@ -1313,7 +1324,7 @@ class BagStream:
     def _records(self, f, size: int):
         """Top-level records of the file: the messages inside each chunk, per chunk."""
         from binascii import crc32
-        u16, u64 = struct.Struct("<H").unpack_from, struct.Struct("<Q").unpack_from
+        u64 = struct.Struct("<Q").unpack_from
         f.seek(0)
         if f.read(8) != _MCAP_MAGIC:
             raise NotStreamable("no MCAP magic")
@@ -1323,11 +1334,6 @@ class BagStream:
         pos = 8
         schema_names: dict[int, str] = {}
         chan_topic: dict[int, str] = {}
-
-        def string(b, o):
-            (n,) = struct.unpack_from("<I", b, o)
-            return b[o + 4:o + 4 + n].decode(), o + 4 + n
-
         last_log = {t: -1 for t in self._wanted}
 
         def inner(b, start, end):
@@ -1348,12 +1354,10 @@ class BagStream:
             for o, op in zip(offs[~is_msg].tolist(), ops[~is_msg].tolist()):
                 body = o + 9
                 if op == 0x03:
-                    (sid,) = u16(b, body)
-                    schema_names[sid], _ = string(b, body + 2)
+                    sid, name = _mcap_schema(b, body)
+                    schema_names[sid] = name
                 elif op == 0x04:
-                    cid, sid = u16(b, body)[0], u16(b, body + 2)[0]
-                    topic, q = string(b, body + 4)
-                    enc, _ = string(b, q)
+                    cid, sid, topic, enc = _mcap_channel(b, body)
                     root = topic[len(self.prefix):] if topic.startswith(self.prefix + "/") else None
                     if root in self._wanted:
                         if enc != "cdr" or schema_names.get(sid) != self._types[root]:

@@ -64,7 +64,7 @@ PARAMS = {
     "early_buffer": (20000, "samples kept while testbed/config has not arrived yet", (1, 10**7)),
     "drain_budget": (2000, "queued measurement messages taken per poll (the rest: next poll)",
                      (1, 10**6)),
-    "poll_period_s": (0.02, "period of taking the queued measurement messages (steady "
+    "poll_period_s": (0.05, "period of taking the queued measurement messages (steady "
                       "clock); the executor never wakes per message [s]", (1e-4, 1.0)),
     "qos_depth": (2000, "history depth of the measurement subscriptions", (1, 100000)),
     "sinkage_absent_s": (2.0, "no wheel/sinkage while the wrench flows this long: sinkage is "
