@@ -79,6 +79,7 @@ MSG_TYPES = (WrenchStamped, PointStamped, JointState, TwistStamped)
 _RANK = {"OK": 0, "WARN": 1, "ERROR": 2}
 _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 _ABSENT = object()                       # placeholder of a topic the source does not publish
+_MAX_CARRY = 50                          # messages a topic may run ahead in the lockstep path
 #: doubles after the header of WrenchStamped, PointStamped, TwistStamped (slots 0, 1, 3)
 _DOUBLES = {0: (6, "geometry_msgs/WrenchStamped"), 1: (3, "geometry_msgs/PointStamped"),
             3: (6, "geometry_msgs/TwistStamped")}
@@ -187,6 +188,7 @@ class EstimatorNode(Node):
                                               callback_group=self._polled)
                      for typ, topic in zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS)]
         self.n_malformed = 0
+        self._carry: list[list[bytes]] = [[], [], [], []]   # taken, not yet used (lockstep)
         self.create_subscription(String, msgs.CONFIG_TOPIC, self._on_config, msgs.LATCHED)
 
         def publisher(typ, topic):
@@ -311,25 +313,82 @@ class EstimatorNode(Node):
         measurement subscriptions (:class:`_Polled`), so 4 x 1 kHz messages cost one wake-up
         per poll, not one each (with a task around it), and each message is read from its
         serialized bytes (:mod:`.cdr_fields`) instead of being built as a Python message.
-        Taking one message per topic in turn keeps the topics interleaved; ``drain_budget``
-        bounds one call so the other timers and services still run (the rest waits in the
-        subscription's queue, ``qos_depth``, for the next poll).
+        ``drain_budget`` bounds one call (a quarter per topic) so the other timers and
+        services still run (the rest waits in the subscription's queue, ``qos_depth``, for
+        the next poll).
+
+        The common case, the topics in lockstep (every topic brought the same stamps, nothing
+        pending in the pairer, the sample stream established), goes to the samples directly
+        (:meth:`_lockstep`); anything else is handled message by message, the topics
+        interleaved one message each in turn, exactly as they would have been taken one by
+        one (:meth:`_on_message`: pairing, dropped stamps, own stamps, absent sinkage).
         """
-        budget = self.drain_budget
-        while budget > 0:
-            got = 0
-            for slot, sub in enumerate(self.subs):
-                try:
-                    with sub.handle:
-                        info = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception:       # destroyed / shutting down: the executor will see it
-                    return
-                if info is not None:
-                    self._on_message(slot, info[0])
-                    got += 1
-            if not got:
+        per_topic = max(1, self.drain_budget // len(self.subs))
+        taken: list[list[bytes]] = []
+        for sub in self.subs:
+            got: list[bytes] = []
+            try:
+                with sub.handle:
+                    take, typ = sub.handle.take_message, sub.msg_type
+                    while len(got) < per_topic:
+                        info = take(typ, True)
+                        if info is None:
+                            break
+                        got.append(info[0])
+            except Exception:           # destroyed / shutting down: the executor will see it
                 return
-            budget -= got
+            taken.append(got)
+        carry, self._carry = self._carry, [[], [], [], []]
+        taken = [c + t for c, t in zip(carry, taken)]
+        if not any(taken):
+            return
+        if self._lockstep(taken):
+            return
+        n = max(len(t) for t in taken)
+        for k in range(n):
+            for slot, got in enumerate(taken):
+                if k < len(got):
+                    self._on_message(slot, got[k])
+
+    def _lockstep(self, taken) -> bool:
+        """Samples straight from lists of messages that carry the same stamps on every topic
+        (see :meth:`_drain`): the common first ``n`` messages of every topic become samples,
+        the few after them (a sample whose other messages were not queued yet) wait for the
+        next poll in ``_carry``.  False (nothing done) when the lists are not in lockstep."""
+        pr = self.pairer
+        if self.own_stamps or self.est is None or pr.pending or pr.first_complete_ns is None:
+            return False
+        slots = (0, 2, 3) if self.sinkage_absent else (0, 1, 2, 3)
+        if self.sinkage_absent and taken[1]:
+            return False
+        n = min(len(taken[k]) for k in slots)
+        if max(len(taken[k]) for k in slots) - n > _MAX_CARRY:
+            return False                # a topic lags or stopped: the pairer accounts for it
+        try:
+            dec = [[decode_measurement(k, raw) for raw in taken[k][:n]] if k in slots else None
+                   for k in range(4)]
+        except CdrError:
+            return False
+        stamps = [t for t, _ in dec[0]]
+        if any([t for t, _ in dec[k]] != stamps for k in slots[1:]) \
+                or any(isinstance(v, msgs.MessageError) for _, v in dec[2]) \
+                or any(b <= a for a, b in zip(stamps, stamps[1:])) \
+                or (stamps and pr.last_complete_ns is not None
+                    and stamps[0] <= pr.last_complete_ns - pr.stale_ns):
+            return False
+        self._carry = [t[n:] for t in taken]
+        if n == 0:
+            return True
+        now = time.monotonic()
+        for k in slots:
+            self.n_received[k] += n
+            self.last_rx[k] = now
+        sink = [_ABSENT] * n if self.sinkage_absent else [v for _, v in dec[1]]
+        on_sample = self._on_sample
+        for i, (st, w) in enumerate(dec[0]):
+            on_sample(st, (w, sink[i], dec[2][i][1], dec[3][i][1]))
+        pr.last_complete_ns = stamps[-1]          # as StampPairer.add after the last one
+        return True
 
     def _on_sample(self, stamp_ns: int, parts) -> None:
         est = self.est
