@@ -24,7 +24,9 @@ estimator:
     sinkage_prior_rel_std: 0.5    # std of ln z when the source measures no sinkage
     bias_rel: 0.02                # model-error offsets of (DP, Fz, T): std bias_rel x (W, W, W r); 0: off
     grouser_kg_prime_prior: 0.06  # grousers without declared dynamic coefficients: k'g of the
-                                  # passive-stress ripple's prior scale/shape (Table 5.1); 0: off
+                                  # passive-stress ripple's prior scale (Table 5.1); 0: off
+    grouser_ka_prime_prior: 0.03  # ... with Table 5.1's k'a
+    grouser_shape_when_undeclared: false  # their amplitude modulation over the angle too
   process:                        # random walks, per sqrt(second)
     q_kphi_rel: 0.003
     q_phi_deg: 0.02

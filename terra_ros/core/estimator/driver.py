@@ -206,17 +206,22 @@ class OnlineEstimator:
 
         A grouser wheel that declares no dynamic coefficients (k'g = 0: CONTRACT "Channels
         not measured", they are the consumer's choice) is modelled with the grousers'
-        passive stress (Eqs. 5.3-5.8) from its DECLARED geometry (count, height) scaled by
-        ``grouser_kg_prime_prior`` (Table 5.1's k'g): that sets the ripple amplitude's prior
-        scale (std and process noise, the amplitude itself starts at 0 and is estimated)
-        and the shape of its modulation over the wheel angle.  Without it the prior scale
-        is the density term's few Pa (Eq. 4.21), the filter cannot follow the grousers' kPa
-        ripple and the misfit biases k'phi."""
+        passive stress (Eqs. 5.3-5.8) from its DECLARED geometry (count, height) with
+        Table 5.1's pair (``grouser_kg_prime_prior`` k'g, ``grouser_ka_prime_prior`` k'a):
+        that sets the ripple amplitude's prior scale (std and process noise; the amplitude
+        itself starts at 0 and is estimated).  The modulation's shape over the wheel angle
+        is modelled only when declared (``grouser_shape_when_undeclared``: also then).
+        Without it the prior scale is the density term's few Pa (Eq. 4.21), the filter
+        cannot follow the grousers' kPa ripple and the misfit biases k'phi."""
         d = cfg.dynamic
-        kg = self.params.grouser_kg_prime_prior
-        if cfg.wheel.has_grousers and d.kg_prime == 0.0 and kg > 0:
-            return replace(cfg, dynamic=replace(d, kg_prime=kg))
+        p = self.params
+        if cfg.wheel.has_grousers and d.kg_prime == 0.0 and p.grouser_kg_prime_prior > 0:
+            return replace(cfg, dynamic=replace(d, kg_prime=p.grouser_kg_prime_prior,
+                                                ka_prime=p.grouser_ka_prime_prior))
         return cfg
+
+    def _shape_modelled(self) -> bool:
+        return self._mcfg is self._cfg or self.params.grouser_shape_when_undeclared
 
     def _configure(self, cfg: TestbedConfig) -> None:
         self._cfg = cfg
@@ -233,7 +238,8 @@ class OnlineEstimator:
         self._noise = dict(zip(FORCE_CHANNELS, self._noise_std(cfg, self.params)))
         self._dt_nominal = self.block_n / fs
         if self.measured is not None:
-            self.model = MeasurementModel(self._mcfg, self.params, self.layout, self._proc)
+            self.model = MeasurementModel(self._mcfg, self.params, self.layout, self._proc,
+                                          shape=self._shape_modelled())
 
     @staticmethod
     def _noise_std(cfg: TestbedConfig, p: EstimatorParams) -> np.ndarray:
@@ -332,7 +338,8 @@ class OnlineEstimator:
             return
         p = self.params
         cfg = self._cfg
-        self.model = MeasurementModel(self._mcfg, p, self.layout, self._proc)
+        self.model = MeasurementModel(self._mcfg, p, self.layout, self._proc,
+                                      shape=self._shape_modelled())
         slip0 = cfg.run.slip
         A0, k0 = self._prior_oscillation(slip0)
         self._A_scale = A0

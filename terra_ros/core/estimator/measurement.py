@@ -223,12 +223,14 @@ def soil_forces(z, slip, cfg: TestbedConfig, kphi, tanphi, K, eta, n_nodes: int)
 class MeasurementModel:
     """h(x) for all sigma points at once, and the ripple's process model."""
 
-    def __init__(self, cfg: TestbedConfig, params, layout: StateLayout, processing: Processing):
+    def __init__(self, cfg: TestbedConfig, params, layout: StateLayout, processing: Processing,
+                 shape: bool = True):
         self.cfg = cfg
         self.params = params
         self.layout = layout
         self.proc = processing
         self.grouser = cfg.wheel.has_grousers
+        self.model_shape = shape           # False: a(angle) = 1 (shape not declared)
         self.shape = (np.array([0.0]), np.array([1.0 + 0j]))
         self._zmax = 0.999 * cfg.wheel.radius_m
 
@@ -302,7 +304,8 @@ class MeasurementModel:
         cfg = self.cfg
         d = cfg.dynamic
         self.shape = (np.array([0.0]), np.array([1.0 + 0j]))
-        if not (self.grouser and d.kg_prime > 0 and self.params.grouser_shape_harmonics > 0):
+        if not (self.grouser and self.model_shape and d.kg_prime > 0
+                and self.params.grouser_shape_harmonics > 0):
             return
         from ..testbed import static_sinkage
         use = cfg if soil is None else replace(cfg, soil=soil)

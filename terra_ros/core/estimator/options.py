@@ -19,7 +19,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "priors": ("kphi_prior_rel_std", "phi_prior_std_deg", "K_prior_rel_std", "amplitude_prior_Pa",
                "amplitude_prior_rel_std", "amplitude_floor_Pa", "wavenumber_prior_rel_std",
                "estimate_eta", "eta_prior_std", "sinkage_prior_rel_std", "bias_rel",
-               "grouser_kg_prime_prior"),
+               "grouser_kg_prime_prior", "grouser_ka_prime_prior", "grouser_shape_when_undeclared"),
     "process": ("q_kphi_rel", "q_phi_deg", "q_K_rel", "q_amplitude_rel", "q_wavenumber_rel",
                 "q_bias_rel", "q_eta", "q_sinkage_rel", "reopen_bias_on_slip_change",
                 "rig_driven_sinkage", "rig_sinkage_leak_s", "eta_without_sinkage",
@@ -60,6 +60,8 @@ class EstimatorParams:
     # grouser wheel without declared dynamic coefficients: k'g for the passive-stress
     # ripple's prior scale and shape (Table 5.1: 0.06); 0 = use the document as it is
     grouser_kg_prime_prior: float = 0.06
+    grouser_ka_prime_prior: float = 0.03   # ... with Table 5.1's k'a (the default 2.0 is the smooth wheel's)
+    grouser_shape_when_undeclared: bool = False   # model the amplitude's modulation from them too
     # -- process noise (random walks), per sqrt(second)
     q_kphi_rel: float = 0.003
     q_phi_deg: float = 0.02
@@ -192,6 +194,7 @@ class EstimatorParams:
                   "undeclared_filter_amplitude_rel", "soil_change_hold_s",
                   "missing_force_kphi_floor_rel", "no_sinkage_kphi_floor_rel",
                   "grouser_missing_force_kphi_floor_rel", "grouser_kg_prime_prior",
+                  "grouser_ka_prime_prior",
                   "rig_sinkage_leak_s")
         for key in nonneg:
             if not getattr(self, key) >= 0:
