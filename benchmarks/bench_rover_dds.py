@@ -66,6 +66,7 @@ class Listener:
 
     def __init__(self, rclpy, context):
         import yaml
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -74,12 +75,16 @@ class Listener:
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.truth: list = []
+        self.changes = {m: 0 for m in MODES}          # "the soil changed" on /diagnostics
+        self.nis = {m: [] for m in MODES}             # (receive time, mean NIS per channel)
         self.out = {m: {"soil": {n: [] for n in SOIL}, **{o: {w: [] for w in WHEEL_NAMES} for o in WHEEL_OUT}}
                     for m in MODES}
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(
             String, "/sim/truth", lambda m: self.truth.append((time.monotonic(), yaml.safe_load(m.data))), latched)
+
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
         def keep(lst):
             return lambda m: lst.append((time.monotonic(), m.vector.x, m.vector.y, m.vector.z))
@@ -91,6 +96,17 @@ class Listener:
                 for w in WHEEL_NAMES:
                     self.node.create_subscription(Vector3Stamped, f"{ns}/{w}/terra/estimate/{o}",
                                                   keep(self.out[mode][o][w]), 10)
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            if not st.name.endswith("/soil"):
+                continue
+            mode = "without sinkage" if "_nosink/" in st.name else "with sinkage"
+            if "soil changed" in st.message:
+                self.changes[mode] += 1
+            nis = [kv.value for kv in st.values if kv.key == "nis"]
+            if nis:
+                self.nis[mode].append((time.monotonic(), float(nis[0])))
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -137,7 +153,7 @@ def score(lis: Listener, mode: str, truth_soil: dict, qs: QuasiStaticWheel, base
     out = lis.out[mode]
     if not out["soil"]["kphi_prime"]:
         raise RuntimeError(f"{mode}: no soil estimate received")
-    res = {"updates": len(out["soil"]["kphi_prime"])}
+    res = {"updates": len(out["soil"]["kphi_prime"]), "changes": lis.changes[mode]}
     for n in SOIL:
         _, v, sd, obs = out["soil"][n][-1]
         res[n] = (v, sd, obs, truth_soil[n])
@@ -164,7 +180,8 @@ def _row(d, mode, r):
     kerr = 100 * (r["kphi_prime"][0] / r["kphi_prime"][3] - 1)
     return (f"  {mode:15s} k'phi {kerr:+5.1f} %  " + "  ".join(parts)
             + f"  slip err {r['slip_err']:.4f}  DP(0.3) err {100 * r['dp03_err']:.1f} %"
-            f"  sinkage err {r['sink_err_mm']:.2f} mm (sigma {r['sink_sigma_mm']:.2f})  updates {r['updates']}")
+            f"  sinkage err {r['sink_err_mm']:.2f} mm (sigma {r['sink_sigma_mm']:.2f})  updates {r['updates']}"
+            f"  soil changes detected {r['changes']}")
 
 
 def summarize(rows, mode):
@@ -182,7 +199,8 @@ def summarize(rows, mode):
     print(f"{'':16s} median sigma(k'phi) {100 * rel:.1f} %, posterior/prior sigma: k'phi {obs['kphi_prime']:.2f}, "
           f"phi {obs['phi_deg']:.2f}, K {obs['K_m']:.2f}; median sinkage sigma "
           f"{np.median([r['sink_sigma_mm'] for r in rs]):.2f} mm, max sinkage error "
-          f"{max(r['sink_err_mm'] for r in rs):.2f} mm")
+          f"{max(r['sink_err_mm'] for r in rs):.2f} mm; a soil change detected (none happened) in "
+          f"{sum(r['changes'] > 0 for r in rs)}/{n}")
 
 
 def soil_change(rclpy, context, env, a, log_dir):
@@ -219,7 +237,10 @@ def soil_change(rclpy, context, env, a, log_dir):
             took = (f"{lis.sim_time_at(within) - t_change_sim:.1f} s simulated "
                     f"({within - wall_change:.1f} s wall) after the change")
         print(f"soil change 80 -> 50 at t = {t_change_sim:.2f} s ({mode}): k'phi before {b}, end "
-              f"{est[-1][1]:.1f} +- {est[-1][2]:.1f}; within 15 % of 50 (and staying) {took}")
+              f"{est[-1][1]:.1f} +- {est[-1][2]:.1f}; within 15 % of 50 (and staying) {took}; "
+              f"{lis.changes[mode]} change(s) detected")
+        nis = [f"{v:.1f}" for t, v in lis.nis[mode] if wall_change < t < wall_change + 6]
+        print(f"  mean NIS per channel in the 6 s after the change: {' '.join(nis)}")
     print(f"  ({a.change_duration:g} s simulated in {wall:.0f} s wall)")
 
 
@@ -228,6 +249,7 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per draw")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--first", type=int, default=0, help="start at this draw (the earlier ones are drawn, not run)")
     ap.add_argument("--tail", type=float, default=3.0, help="truth averaged over the last seconds")
     ap.add_argument("--change-duration", type=float, default=25.0)
     ap.add_argument("--no-soil-change", action="store_true")
@@ -253,6 +275,8 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(a.seed)
         for d in range(a.draws):
             soil, prior, slip = draw_case(rng, cfg)
+            if d < a.first:
+                continue
             truth = {n: getattr(soil, n) for n in SOIL}
             log_dir = log_root / f"draw{d:02d}"
             log_dir.mkdir()

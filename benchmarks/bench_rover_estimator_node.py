@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
-import signal
 import statistics
 import subprocess
 import sys
 import time
 
 REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+sys.path.insert(0, REPO)
+
+from terra_ros.nodes import domains, launch_yaml  # noqa: E402
+from terra_ros.nodes.childproc import die_with_parent  # noqa: E402
 
 
 def cpu_s(pid: int) -> float:
@@ -40,8 +42,9 @@ def main(argv=None) -> int:
                          "from --kphi-prime, the estimator's prior 30 %% below it, phi +4 deg, K +40 %%)")
     ap.add_argument("--kphi-prime", type=float, default=97.0)
     a = ap.parse_args(argv)
+    lease = domains.acquire()            # held until this process ends
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(random.randint(150, 232)), PYTHONUNBUFFERED="1",
+               ROS_DOMAIN_ID=str(lease.domain_id), PYTHONUNBUFFERED="1",
                PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
     py = sys.executable
     sink = "false" if a.no_sinkage else "true"
@@ -53,12 +56,12 @@ def main(argv=None) -> int:
                                        os.path.join(REPO, "config", "rover_sim.yaml"),
                                        "-p", f"publish_sinkage:={sink}", *soil], env=env,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                      start_new_session=True),
+                                      start_new_session=True, preexec_fn=die_with_parent),
         "rover_estimator": subprocess.Popen([py, "-m", "terra_ros.nodes.rover_estimator", "--ros-args",
                                              "--params-file", os.path.join(REPO, "config", "rover_estimator.yaml"),
                                              *prior],
                                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                            start_new_session=True),
+                                            start_new_session=True, preexec_fn=die_with_parent),
     }
     shares = {k: [] for k in procs}
     listener = Listener(env["ROS_DOMAIN_ID"]) if a.accuracy else None
@@ -76,13 +79,7 @@ def main(argv=None) -> int:
     finally:
         if listener is not None:
             listener.close()
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
+        launch_yaml.stop(list(procs.values()), timeout=10)
     load = os.getloadavg()
     print(f"sinkage topic {'absent' if a.no_sinkage else 'present'}, {a.repeat} x {a.seconds:g} s windows, "
           f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs")

@@ -67,13 +67,13 @@ class RoverEstimatorOptions:
     odom_jump_samples: int = 5               # more in a row than this: a real speed change
     #: soil change: the mean NIS per channel above the threshold in that many updates in a row
     #: (a sharp misfit, or a milder one that lasts: without the sinkage topic the filter
-    #: absorbs part of a change and the misfit stays near 2-4)
-    change_tests: tuple = ((4.0, 2), (2.0, 4))
+    #: absorbs part of a change and the misfit stays near 2-3; in steady state it is below 0.5)
+    change_tests: tuple = ((4.0, 2), (1.5, 4))
     change_inflation: float = 0.5            # P += this x prior covariance on a soil change
     margin_slips: tuple = (0.5, 0.7, 0.9)
     grid_points: int = 28
     relinearize_iterations: int = 5          # posterior-linearized update: at most this many
-    relinearize_tol: float = 0.05            # ... until the mean moves < this x prior sigma
+    relinearize_tol: float = 0.5             # ... while one pass moves the mean > this x sigma
 
 
 @dataclass
