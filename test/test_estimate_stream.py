@@ -4,7 +4,6 @@ whole-bag path (read_bag + estimate_arrays), and odd bags must still get read_ba
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -58,24 +57,11 @@ def test_pieces_of_any_size_give_the_same_numbers():
     assert [e.values for e in got_hist] == [e.values for e in hist]
 
 
-def _copy(bag: Path, tmp: Path, name: str) -> Path:
-    out = tmp / name
-    shutil.copytree(bag, out)
-    return out
-
-
 def test_truncated_and_corrupt_bags_keep_the_whole_bag_error(tmp_path, capsys):
+    from test_bagio import _make_case              # the bad bags of test_bagio
     good = REPO / "bags" / BUNDLED[0]
-    for case in ("truncated", "corrupt"):
-        p = _copy(good, tmp_path, case)
-        f = next(p.glob("*.mcap"))
-        data = bytearray(f.read_bytes())
-        if case == "truncated":
-            f.write_bytes(bytes(data[: len(data) * 2 // 3]))
-        else:
-            at = data.find(b"\x28\xb5\x2f\xfd") + 300          # inside the first zstd chunk
-            data[at:at + 16] = bytes(x ^ 0x5A for x in data[at:at + 16])
-            f.write_bytes(bytes(data))
+    for case in ("truncated", "corrupt_chunk"):
+        p = _make_case(case, good, tmp_path)
         with pytest.raises(bagio.NotStreamable):
             list(bagio.BagStream(p))
         assert main(["estimate", str(p), "--json", "--no-progress"]) == 2
