@@ -383,12 +383,58 @@ class EstimatorNode(Node):
         for k in slots:
             self.n_received[k] += n
             self.last_rx[k] = now
-        sink = [_ABSENT] * n if self.sinkage_absent else [v for _, v in dec[1]]
-        on_sample = self._on_sample
-        for i, (st, w) in enumerate(dec[0]):
-            on_sample(st, (w, sink[i], dec[2][i][1], dec[3][i][1]))
         pr.last_complete_ns = stamps[-1]          # as StampPairer.add after the last one
+        if not self._feed_block(stamps, dec):
+            sink = [_ABSENT] * n if self.sinkage_absent else [v for _, v in dec[1]]
+            on_sample = self._on_sample
+            for i, (st, w) in enumerate(dec[0]):
+                on_sample(st, (w, sink[i], dec[2][i][1], dec[3][i][1]))
         return True
+
+    def _feed_block(self, stamps, dec) -> bool:
+        """The samples of one poll through the estimator's vectorised path
+        (:meth:`OnlineEstimator.feed_clean`, what ``estimate`` uses offline) when every one
+        of them would be accepted as it stands and the inputs have one publisher and one
+        clock; False (nothing done) otherwise, and :meth:`_on_sample` takes them one by one."""
+        import numpy as np
+        est, ih = self.est, self.input_health
+        if ih.several() or ih.two_clocks_at is not None \
+                or (ih.last_ns is not None and stamps[0] <= ih.last_ns):
+            return False
+        origin = self.origin_ns if self.origin_ns is not None else stamps[0]
+        w = np.array([v for _, v in dec[0]], float)
+        j = np.array([v for _, v in dec[2]], float)
+        n = len(stamps)
+        z = np.full(n, math.nan) if self.sinkage_absent else np.array([v[0] for _, v in dec[1]])
+        cols = [(np.array(stamps, np.int64) - origin) * 1e-9, z, w[:, 0], w[:, 1], w[:, 2],
+                j[:, 0], j[:, 1], np.array([v[0] for _, v in dec[3]], float)]
+        try:
+            if not est.clean_span(cols):
+                return False
+            ih.last_ns = stamps[-1]
+            self.origin_ns = origin
+            resets = est.resets
+            est.feed_clean(cols, self._published_if_due)
+        except Exception as exc:        # a bug must not take the node down: report it
+            self._rejected(f"estimator failed on these samples: {type(exc).__name__}: {exc}",
+                           "estimator failure")
+            self.get_logger().error(f"estimator failed on a block of samples: {exc!r}")
+            return True
+        if est.resets != resets:
+            self._sync_resets()
+        self.n_accepted += n
+        if self.phase_origin_ns is None:
+            self.phase_origin_ns = stamps[0]
+        return True
+
+    def _published_if_due(self, _t=None) -> None:
+        """After a new estimate: publish it when a publishing period of data and of wall time
+        has passed (the timer is starved while a backlog is taken)."""
+        est = self.est
+        if self.last_pub_t is not None \
+                and est._last_block["t"] - self.last_pub_t >= self.publish_period_data \
+                and time.monotonic() - self._last_pub_wall >= self.publish_period_data:
+            self._publish_estimate()
 
     def _on_sample(self, stamp_ns: int, parts) -> None:
         est = self.est
