@@ -170,6 +170,31 @@ def spin_node(make_node, prog: str, argv: list[str] | None = None) -> int:
     return 0
 
 
+class PolledGroup:
+    """A callback group whose subscriptions the executor never waits on (its ``can_execute``
+    is False, so rclpy's executor leaves them out of the wait set): the node takes their
+    queued messages itself on a timer with :func:`drain_queued`, one executor wake-up per
+    poll instead of one per message."""
+
+    def __new__(cls):
+        from rclpy.callback_groups import CallbackGroup
+
+        class _Polled(CallbackGroup):
+            def can_execute(self, entity) -> bool:
+                return False
+
+            def beginning_execution(self, entity) -> bool:
+                return False
+
+            def ending_execution(self, entity) -> None:
+                pass
+        return _Polled()
+
+
+def never_called(_msg) -> None:
+    """The callback of a :class:`PolledGroup` subscription (the executor never calls it)."""
+
+
 def drain_queued(inputs, budget: int) -> int:
     """Take what is queued on several subscriptions, one message per subscription in turn.
 

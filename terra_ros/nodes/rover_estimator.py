@@ -36,7 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from ..core.config import SoilParams, _coerce, read_yaml_file
 from ..core.rover_config import WHEEL_NAMES, load_rover_config
 from ..core.rover_estimator import RoverEstimator, RoverEstimatorOptions
-from . import drain_queued, node_main, resolve_config, usage
+from . import PolledGroup, drain_queued, never_called, node_main, resolve_config, usage
 from .cdr_fields import CdrError, imu_specific_force, joint_state_velocity_effort
 
 PARAMS = {
@@ -95,9 +95,13 @@ class RoverEstimatorNode(Node):
                   (Imu, "imu", self._on_imu, 200, True)]
         inputs += [(PointStamped, f"{w}/wheel/sinkage", lambda m, k=k: self._on_sinkage(k, m), 20, False)
                    for k, w in enumerate(self.names)]
+        # the executor never waits on the inputs: _step takes what is queued on them every
+        # step_period_s (one wake-up per step, not one per message; ~400 messages a second)
         self.inputs = []
+        polled = PolledGroup()
         for typ, topic, handler, depth, raw in inputs:
-            sub = self.create_subscription(typ, topic, self._make_cb(handler), depth, raw=raw)
+            sub = self.create_subscription(typ, topic, never_called, depth, raw=raw,
+                                           callback_group=polled)
             self.inputs.append((sub, handler))
         # outputs need no QoS-event handlers: fewer entities in every executor wait
         pub = lambda name: self.create_publisher(Vector3Stamped, name, 10, event_callbacks=_NO_EVENTS)  # noqa: E731
@@ -116,15 +120,9 @@ class RoverEstimatorNode(Node):
                                f"{prior.phi_deg:g} deg, K = {prior.K_m:g} m; wheels {self.names}")
 
     # -- inputs --------------------------------------------------------------------------------
-    def _make_cb(self, handler):
-        def cb(msg):
-            handler(msg)
-            self._drain()
-        return cb
-
     def _drain(self) -> None:
-        """Take what else is queued on the inputs (~400 messages a second arrive)."""
-        drain_queued(self.inputs, 500)
+        """Take what is queued on the inputs, interleaved one message per input in turn."""
+        drain_queued(self.inputs, 5000)
 
     def _seen(self, t: float, stream: str) -> float:
         self.latest = max(self.latest, t)
@@ -179,6 +177,7 @@ class RoverEstimatorNode(Node):
 
     # -- outputs -------------------------------------------------------------------------------
     def _step(self) -> None:
+        self._drain()
         now = self.get_clock().now()
         t = self.data_time(now.nanoseconds * 1e-9)
         try:
