@@ -33,7 +33,10 @@ def sim_json(*args) -> dict:
 def test_json_summary_is_the_simulation_of_the_given_operating_point():
     out = sim_json("--config", SMOOTH, "--load", 48, "--slip", 0.5, "--eta", 0.5,
                    "--duration", 4, "--seed", 3)
-    assert set(out) == {"mean", "rms", "window_s", "realtime_factor"}
+    assert set(out) == {"mean", "rms", "window_s", "realtime_factor", "realtime_factor_loop",
+                        "startup_s"}
+    assert out["realtime_factor_loop"] > out["realtime_factor"] > 0
+    assert set(out["startup_s"]) == {"kernel_load", "tables"}
     for part in ("mean", "rms"):
         assert set(out[part]) == set(CHANNELS)
     # the same run in-process: the CLI adds nothing of its own

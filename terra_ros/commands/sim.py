@@ -77,16 +77,27 @@ def build_testbed(args):
 def run(args) -> int:
     from ..cli import CommandError
 
-    t0 = time.perf_counter()        # the real-time factor includes the force-table set-up
-    cfg, tb = build_testbed(args)
+    t0 = time.perf_counter()
+    cfg, tb = build_testbed(args)   # per operating point: force tables, static sinkage
+    t_tables = time.perf_counter()
+    # one-time: a throwaway one-sample run loads the compiled loop (numba's disk cache) with
+    # the run's types; the tables come from the memo, the run itself is untouched
+    build_testbed(args)[1].advance(1)
+    t_setup = time.perf_counter()
     n = int(round(cfg.run.duration_s * cfg.run.sample_rate_Hz))
     block = tb.advance(n)
-    wall = time.perf_counter() - t0
+    t_end = time.perf_counter()
+    wall = t_end - t0
     try:
         summary = summarize(block, tuple(args.window) if args.window else None)
     except ValueError as exc:       # a window without two samples
         raise CommandError(str(exc)) from None
+    # the whole command (as before), and the loop alone: what a re-simulation loop (analysis,
+    # published loop) pays per run once the kernel is loaded and the tables are memoised
     summary["realtime_factor"] = cfg.run.duration_s / wall if wall > 0 else float("inf")
+    loop = t_end - t_setup
+    summary["realtime_factor_loop"] = cfg.run.duration_s / loop if loop > 0 else float("inf")
+    summary["startup_s"] = {"kernel_load": t_setup - t_tables, "tables": t_tables - t0}
     if args.plot:
         try:
             plot_block(block, args.plot, title=f"{cfg.name}: W={cfg.rig.normal_load_N:g} N, "
@@ -106,7 +117,10 @@ def run(args) -> int:
         for ch in CHANNELS:
             f, u = units[ch]
             print(f"  {ch:<16} {summary['mean'][ch] * f:12.4f} {summary['rms'][ch] * f:12.4f}  {u}")
-        print(f"real-time factor: {summary['realtime_factor']:.0f}x")
+        st = summary["startup_s"]
+        print(f"real-time factor: {summary['realtime_factor_loop']:.0f}x for the simulation loop; "
+              f"{summary['realtime_factor']:.0f}x for the whole command (one-time start-up: "
+              f"compiled loop {st['kernel_load']:.2f} s, force tables {st['tables']:.3f} s)")
         if args.plot:
             print(f"plot: {args.plot}")
     return 0
