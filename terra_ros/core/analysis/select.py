@@ -70,9 +70,10 @@ def _screen(ev, fams, thetas, pred, base_cols, cand):
             out = _screen_at(ev, fams, thetas, p_s, base_cols, cand, np.asarray(th_s, float))
             c = ev.weighted_cost(out[1], ev.train)
             if best is None or c < best[0]:
-                best = (c, out)
+                best = (c, out, np.asarray(th_s, float))
         if best is None:
             raise ValueError("no start point simulates")
+        cand.screen_start = best[2]
         return best[1]
     return _screen_at(ev, fams, thetas, pred, base_cols, cand, cand.theta0.copy())
 
@@ -133,15 +134,28 @@ def _rescore_whole(ev, fams, thetas, pred, H_cur, k_cur, results):
     d = ev.solve(fams, thetas, pred, base_cols, [0], ev.train)
     th_null = [t.copy() for t in thetas]
     th_null[0] = th_null[0] + d[0]
-    sims = ev.predict_many(fams, [th_null]) + ev.predict_many(
-        None, [(fams + [r[1]], r[2]) for r in results], pairs=True)
+    # each candidate at its linearised solution and at half that step from where it was
+    # linearised (a strongly nonlinear effect such as friction overshoots); the one better
+    # on the *train* part is scored on the held-out part
+    trials = []
+    for r in results:
+        cand, th_try = r[1], r[2]
+        start = getattr(cand, "screen_start", cand.theta0)
+        half = [0.5 * (a + b) for a, b in zip(thetas, th_try[:-1])] + [0.5 * (th_try[-1] + start)]
+        trials += [(fams + [cand], th_try), (fams + [cand], half)]
+    sims = ev.predict_many(fams, [th_null]) + ev.predict_many(None, trials, pairs=True)
     p_null = sims[0]
     if p_null is not None and ev.weighted_cost(p_null, ev.train) < ev.weighted_cost(pred, ev.train):
         thetas, pred = th_null, p_null
         H_cur = min(H_cur, ev.criterion(p_null, ev.test, k_cur))
-    for i, (r, p) in enumerate(zip(list(results), sims[1:])):
-        H = ev.criterion(p, ev.test, r[4]) if p is not None else math.inf
-        results[i] = (H,) + tuple(r[1:5]) + ((ev.rms(p, ev.test) if p is not None else r[5]),)
+    for i, r in enumerate(list(results)):
+        opts = [(ev.weighted_cost(p, ev.train), th, p)
+                for (_, th), p in zip(trials[2 * i:2 * i + 2], sims[1 + 2 * i:3 + 2 * i]) if p is not None]
+        if not opts:
+            results[i] = (math.inf,) + tuple(r[1:])
+            continue
+        _, th, p = min(opts, key=lambda o: o[0])
+        results[i] = (ev.criterion(p, ev.test, r[4]), r[1], th, r[3], r[4], ev.rms(p, ev.test))
     return H_cur, pred, thetas
 
 
