@@ -28,7 +28,6 @@ import sys
 import time
 from collections import deque
 
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -43,7 +42,8 @@ import yaml
 from ..core.config import config_from_contract_yaml
 from ..core.samples import declared_channels
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
-from . import declare_with_ranges, describe, msgs, node_main, resolve_config, usage
+from . import (PolledGroup, declare_with_ranges, describe, msgs, never_called, node_main,
+               resolve_config, usage)
 from .cdr_fields import CdrError, JointReader, header_stamp_ns, stamped_doubles
 from .input_health import InputHealth, publishers_from_graph
 
@@ -84,23 +84,6 @@ _MAX_CARRY = 50                          # messages a topic may run ahead in the
 _DOUBLES = {0: (6, "geometry_msgs/WrenchStamped"), 1: (3, "geometry_msgs/PointStamped"),
             3: (6, "geometry_msgs/TwistStamped")}
 
-
-class _Polled(CallbackGroup):
-    """Subscriptions the executor never waits on: the node takes their queued messages
-    itself on a timer (one executor wake-up per poll instead of one per message)."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
-def _never_called(_msg) -> None:     # the executor does not take _Polled subscriptions
-    pass
 
 
 _JOINT = JointReader(msgs.WHEEL_JOINT)
@@ -183,8 +166,8 @@ class EstimatorNode(Node):
         self.drain_budget = int(p["drain_budget"])
         # raw (serialized) messages, taken by a timer: rclpy's per-message wake-up and
         # message construction at 4 x 1 kHz cost more than the estimator itself
-        self._polled = _Polled()
-        self.subs = [self.create_subscription(typ, topic, _never_called, depth, raw=True,
+        self._polled = PolledGroup()
+        self.subs = [self.create_subscription(typ, topic, never_called, depth, raw=True,
                                               callback_group=self._polled)
                      for typ, topic in zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS)]
         self.n_malformed = 0
@@ -310,7 +293,7 @@ class EstimatorNode(Node):
         """Take what is queued on the four measurement topics, one per topic in turn.
 
         Called by a steady timer every ``poll_period_s``: the executor never waits on the
-        measurement subscriptions (:class:`_Polled`), so 4 x 1 kHz messages cost one wake-up
+        measurement subscriptions (:class:`~terra_ros.nodes.PolledGroup`), so 4 x 1 kHz messages cost one wake-up
         per poll, not one each (with a task around it), and each message is read from its
         serialized bytes (:mod:`.cdr_fields`) instead of being built as a Python message.
         ``drain_budget`` bounds one call (a quarter per topic) so the other timers and
