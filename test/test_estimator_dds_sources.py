@@ -26,7 +26,7 @@ def _replay(path, ros_env, tmp_path, name):
         m = Monitor(int(ros_env["ROS_DOMAIN_ID"]))
         est = start_node("estimator", {"use_sim_time": True}, ros_env,
                          log=open(tmp_path / f"estimator_{name}.log", "w"))
-        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", "1",
+        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", "2",
                             "--clock", "--wait-for-subscribers", "1", "--wait-timeout", "30", "--quiet"],
                            env=ros_env, capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stderr

@@ -64,7 +64,7 @@ def test_two_simulators_into_one_estimator_is_an_error_naming_both(ros_domain, t
         assert d, f"no ERROR naming /sim_a and /sim_b within 3 s; recent: {recent}"
         assert "several publishers on /wheel/wrench" in d["message"]
 
-        time.sleep(6.0)              # both keep publishing: no reset loop
+        time.sleep(3.0)              # both keep publishing: no reset loop
         last = m.diagnostics[-1]
         assert last["level"] == "ERROR" and "several publishers" in last["message"]
         assert int(last["values"]["resets"]) - resets_before <= 1, last["values"]

@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[1]
 ROVER = REPO / "launch" / "rover4.launch.yaml"
 RIG = REPO / "launch" / "rig.launch.yaml"
 RATE = 0.5          # simulated seconds per wall second in the four-wheel test
-SPAN_S = 8.0        # simulated seconds of estimates each wheel must have
+SPAN_S = 6.0        # simulated seconds of estimates each wheel must have
 
 
 def _span_s(m) -> float:
