@@ -26,15 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from analysis_sweep import seeds_of  # noqa: E402  (the same --seeds syntax)
 from terra_ros.core.analysis.shaped_runs import EXPECTED  # noqa: E402
-
-
-def seeds_of(text: str) -> list[int]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return out
 
 
 def one(job) -> dict:

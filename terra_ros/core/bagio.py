@@ -271,6 +271,15 @@ class _Rows:
         self.n = len(arrays["t_s"])
 
 
+def _check_replaceable(out: Path, overwrite: bool) -> None:
+    """A bag may be written at ``out``: absent, or (with ``overwrite``) a bag directory."""
+    if out.exists():
+        if not overwrite:
+            raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
+        if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
+            raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+
+
 class BagWriter:
     """Write a contract bag block by block, with memory that does not grow with the bag.
 
@@ -290,11 +299,7 @@ class BagWriter:
                  omit_topics=(), topic_offset_ns: Mapping | None = None,
                  topic_every: Mapping | None = None):
         out = Path(out_dir)
-        if out.exists():
-            if not overwrite:
-                raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
-            if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
-                raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+        _check_replaceable(out, overwrite)
         if not isinstance(declared, Mapping):
             raise BagError("write_bag: declared must be the /testbed/config mapping")
         for t in omit_topics:
@@ -501,11 +506,7 @@ def merge_wheel_bags(parts: Mapping, out_dir, overwrite: bool = False, *,
             raise BagError(f"merge_wheel_bags: wheel {key} given twice")
         names[key] = _check_path(path)
     out = Path(out_dir)
-    if out.exists():
-        if not overwrite:
-            raise BagError(f"{out} exists already (not overwriting; use --force / overwrite=True)")
-        if not out.is_dir() or not ((out / "metadata.yaml").is_file() or not any(out.iterdir())):
-            raise BagError(f"{out} exists and is not a bag directory; refusing to replace it")
+    _check_replaceable(out, overwrite)
     readers = {ns: _open_reader(p) for ns, p in names.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))

@@ -174,6 +174,23 @@ def _injected(effect: str, cfg, rng, duration_s: float) -> list:
     raise KeyError(f"unknown injected effect {effect!r} (choose from {', '.join(INJECTED_KINDS)})")
 
 
+def off_preset_run(base, rng, duration_s: float):
+    """The run's operating point and truth drawn off the preset ``base``, in this order: slip
+    U(0.2, 0.6); k'phi x exp(U(-0.3, 0.3)), phi + U(-4, 4) deg, K x exp(U(-0.4, 0.4)); eta +
+    U(-0.2, 0.2).  Returns (declared config, truth config with sensor noise and the 5 Hz
+    filter on, soil, eta, slip)."""
+    slip = float(rng.uniform(0.2, 0.6))
+    declared_cfg = base.with_overrides(slip=slip, duration_s=duration_s)
+    s = base.soil
+    soil = replace(s, kphi_prime=s.kphi_prime * math.exp(rng.uniform(-0.3, 0.3)),
+                   phi_deg=s.phi_deg + rng.uniform(-4.0, 4.0),
+                   K_m=s.K_m * math.exp(rng.uniform(-0.4, 0.4)))
+    eta = float(base.contact.eta + rng.uniform(-0.2, 0.2))
+    truth_cfg = replace(declared_cfg, soil=soil, contact=replace(base.contact, eta=eta),
+                        sensor=replace(base.sensor, enabled=True, filter_enabled=True))
+    return declared_cfg, truth_cfg, soil, eta, slip
+
+
 def generated_run(preset: str, seed: int, effect: str = "none", duration_s: float = 15.0):
     """(SampleBlock, declared /testbed/config dict, truth dict) of one generated run.
 
@@ -187,15 +204,7 @@ def generated_run(preset: str, seed: int, effect: str = "none", duration_s: floa
     rng = np.random.default_rng([12, seed, list(GENERATOR_PRESETS).index(preset),
                                  list(INJECTED_KINDS).index(effect)])
     base = load_config(CONFIG_DIR / f"{GENERATOR_PRESETS[preset]}.yaml")
-    slip = float(rng.uniform(0.2, 0.6))
-    declared_cfg = base.with_overrides(slip=slip, duration_s=duration_s)
-    s = base.soil
-    soil = replace(s, kphi_prime=s.kphi_prime * math.exp(rng.uniform(-0.3, 0.3)),
-                   phi_deg=s.phi_deg + rng.uniform(-4.0, 4.0),
-                   K_m=s.K_m * math.exp(rng.uniform(-0.4, 0.4)))
-    eta = float(base.contact.eta + rng.uniform(-0.2, 0.2))
-    truth_cfg = replace(declared_cfg, soil=soil, contact=replace(base.contact, eta=eta),
-                        sensor=replace(base.sensor, enabled=True, filter_enabled=True))
+    declared_cfg, truth_cfg, soil, eta, slip = off_preset_run(base, rng, duration_s)
     effects = _injected(effect, truth_cfg, rng, duration_s)
     block = simulate(truth_cfg, seed=int(seed), effects=effects)
     declared = contract_config_dict(declared_cfg)

@@ -22,15 +22,14 @@ the analysis should report.  ``scripts/analysis_shapes.py`` runs them over seeds
 """
 from __future__ import annotations
 
-import math
-from dataclasses import replace
 
 import numpy as np
 
 from .. import effects as fx
 from ..config import contract_config_dict, load_config
 from ..testbed import simulate
-from .effect_bags import CONFIG_DIR, ArctanFriction, GrowingRunout, RaisedCosineSoilChange
+from .effect_bags import (CONFIG_DIR, ArctanFriction, GrowingRunout, RaisedCosineSoilChange,
+                          off_preset_run)
 
 #: injected shape -> the kinds the analysis should report (sorted)
 EXPECTED = {"none": (), "stick_slip": ("friction",), "arctan_friction": ("friction",),
@@ -118,15 +117,7 @@ def shaped_run(shape: str, seed: int, duration_s: float = 20.0, preset: str = "s
         raise KeyError(f"unknown shape {shape!r} (choose from {', '.join(EXPECTED)})")
     rng = np.random.default_rng([15, seed, list(EXPECTED).index(shape)])
     base = load_config(CONFIG_DIR / f"{preset}.yaml")
-    slip = float(rng.uniform(0.2, 0.6))
-    declared_cfg = base.with_overrides(slip=slip, duration_s=duration_s)
-    s = base.soil
-    soil = replace(s, kphi_prime=s.kphi_prime * math.exp(rng.uniform(-0.3, 0.3)),
-                   phi_deg=s.phi_deg + rng.uniform(-4.0, 4.0),
-                   K_m=s.K_m * math.exp(rng.uniform(-0.4, 0.4)))
-    eta = float(base.contact.eta + rng.uniform(-0.2, 0.2))
-    truth_cfg = replace(declared_cfg, soil=soil, contact=replace(base.contact, eta=eta),
-                        sensor=replace(base.sensor, enabled=True, filter_enabled=True))
+    declared_cfg, truth_cfg, soil, eta, slip = off_preset_run(base, rng, duration_s)
     effects = _injected(shape, truth_cfg, rng, duration_s)
     block = simulate(truth_cfg, seed=int(seed), effects=effects)
     drift = 0.0
