@@ -56,12 +56,32 @@ def test_two_simulators_into_one_estimator_is_an_error_naming_both(ros_domain, t
         topic = msgs.resolve(msgs.WRENCH_TOPIC)
         assert m.wait_for(lambda: m.node.count_publishers(topic) >= 2, timeout=120), \
             "the second simulator never appeared"
-        t_two = time.monotonic()
-        d = m.wait_for(lambda: next((d for d in m.diagnostics_since(t_two)
-                                     if d["level"] == "ERROR" and "/sim_a" in d["message"]
-                                     and "/sim_b" in d["message"]), None), timeout=3.0)
+        t_seen = time.monotonic()
+        # "fed from two simulators" starts when the estimator receives the second one's
+        # samples: its received count then grows at twice the rate.  That is this test's own
+        # discovery of sim_b or later (each participant discovers the other on its own; DDS
+        # may take an announcement period), and the ERROR must follow within 3 s of it.
+        key = "received " + topic
+
+        def rates(since):
+            ds = [d for d in m.diagnostics_since(since) if key in d["values"]]
+            return [(b["wall"], (int(b["values"][key]) - int(a["values"][key]))
+                     / max(b["wall"] - a["wall"], 1e-3)) for a, b in zip(ds, ds[1:])]
+        one = [r for _, r in rates(t_seen - 3.0) if True][:2] or [0.0]
+        single = min(one)
+
+        def fed_from_two():
+            return next((w for w, r in rates(t_seen - 1.0) if r > 1.5 * single), None)
+        t_fed = m.wait_for(fed_from_two, timeout=30)
+        error = lambda d: (d["level"] == "ERROR" and "/sim_a" in d["message"]  # noqa: E731
+                           and "/sim_b" in d["message"])
+        t_two = min(t_seen, t_fed) if t_fed else t_seen
+        d = m.wait_for(lambda: next((d for d in m.diagnostics_since(t_two) if error(d)), None),
+                       timeout=max(0.0, (t_fed or t_seen) + 3.0 - time.monotonic()))
         recent = [x["message"] for x in m.diagnostics_since(t_two)][-2:]
-        assert d, f"no ERROR naming /sim_a and /sim_b within 3 s; recent: {recent}"
+        assert d, (f"no ERROR naming /sim_a and /sim_b within 3 s of the estimator being fed "
+                   f"by both (t_fed {t_fed}); recent: {recent}")
+        assert d["wall"] <= (t_fed or t_seen) + 3.0 + 0.6, (d["wall"], t_fed, t_seen)
         assert "several publishers on /wheel/wrench" in d["message"]
 
         time.sleep(3.0)              # both keep publishing: no reset loop
