@@ -67,7 +67,7 @@ def test_two_simulators_into_one_estimator_is_an_error_naming_both(ros_domain, t
             ds = [d for d in m.diagnostics_since(since) if key in d["values"]]
             return [(b["wall"], (int(b["values"][key]) - int(a["values"][key]))
                      / max(b["wall"] - a["wall"], 1e-3)) for a, b in zip(ds, ds[1:])]
-        one = [r for _, r in rates(t_seen - 3.0) if True][:2] or [0.0]
+        one = [r for _, r in rates(t_seen - 3.0)][:2] or [0.0]
         single = min(one)
 
         def fed_from_two():

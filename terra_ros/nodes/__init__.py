@@ -10,6 +10,7 @@ and running a node until Ctrl-C / SIGTERM without a traceback.
 """
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -170,29 +171,33 @@ def spin_node(make_node, prog: str, argv: list[str] | None = None) -> int:
     return 0
 
 
-class PolledGroup:
-    """A callback group whose subscriptions the executor never waits on (its ``can_execute``
-    is False, so rclpy's executor leaves them out of the wait set): the node takes their
-    queued messages itself on a timer with :func:`drain_queued`, one executor wake-up per
-    poll instead of one per message."""
+@functools.lru_cache(maxsize=None)
+def _polled_group_class():
+    from rclpy.callback_groups import CallbackGroup      # rclpy only where a node runs
 
-    def __new__(cls):
-        from rclpy.callback_groups import CallbackGroup
+    class PolledCallbackGroup(CallbackGroup):
+        """Never executable: rclpy's executor leaves its entities out of the wait set."""
 
-        class _Polled(CallbackGroup):
-            def can_execute(self, entity) -> bool:
-                return False
+        def can_execute(self, entity) -> bool:
+            return False
 
-            def beginning_execution(self, entity) -> bool:
-                return False
+        def beginning_execution(self, entity) -> bool:
+            return False
 
-            def ending_execution(self, entity) -> None:
-                pass
-        return _Polled()
+        def ending_execution(self, entity) -> None:
+            pass
+    return PolledCallbackGroup
+
+
+def polled_group():
+    """A callback group whose subscriptions the executor never waits on: the node takes
+    their queued messages itself on a timer with :func:`drain_queued`, one executor wake-up
+    per poll instead of one per message."""
+    return _polled_group_class()()
 
 
 def never_called(_msg) -> None:
-    """The callback of a :class:`PolledGroup` subscription (the executor never calls it)."""
+    """The callback of a :func:`polled_group` subscription (the executor never calls it)."""
 
 
 def drain_queued(inputs, budget: int) -> int:

@@ -42,7 +42,7 @@ import yaml
 from ..core.config import config_from_contract_yaml
 from ..core.samples import declared_channels
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
-from . import (PolledGroup, declare_with_ranges, describe, msgs, never_called, node_main,
+from . import (declare_with_ranges, describe, msgs, never_called, node_main, polled_group,
                resolve_config, usage)
 from .cdr_fields import CdrError, JointReader, header_stamp_ns, stamped_doubles
 from .input_health import InputHealth, publishers_from_graph
@@ -166,7 +166,7 @@ class EstimatorNode(Node):
         self.drain_budget = int(p["drain_budget"])
         # raw (serialized) messages, taken by a timer: rclpy's per-message wake-up and
         # message construction at 4 x 1 kHz cost more than the estimator itself
-        self._polled = PolledGroup()
+        self._polled = polled_group()
         self.subs = [self.create_subscription(typ, topic, never_called, depth, raw=True,
                                               callback_group=self._polled)
                      for typ, topic in zip(MSG_TYPES, msgs.MEASUREMENT_TOPICS)]
@@ -293,7 +293,7 @@ class EstimatorNode(Node):
         """Take what is queued on the four measurement topics, one per topic in turn.
 
         Called by a steady timer every ``poll_period_s``: the executor never waits on the
-        measurement subscriptions (:class:`~terra_ros.nodes.PolledGroup`), so 4 x 1 kHz messages cost one wake-up
+        measurement subscriptions (:func:`~terra_ros.nodes.polled_group`), so 4 x 1 kHz messages cost one wake-up
         per poll, not one each (with a task around it), and each message is read from its
         serialized bytes (:mod:`.cdr_fields`) instead of being built as a Python message.
         ``drain_budget`` bounds one call (a quarter per topic) so the other timers and

@@ -36,7 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from ..core.config import SoilParams, _coerce, read_yaml_file
 from ..core.rover_config import WHEEL_NAMES, load_rover_config
 from ..core.rover_estimator import RoverEstimator, RoverEstimatorOptions
-from . import PolledGroup, drain_queued, never_called, node_main, resolve_config, usage
+from . import drain_queued, never_called, node_main, polled_group, resolve_config, usage
 from .cdr_fields import CdrError, imu_specific_force, joint_state_velocity_effort
 
 PARAMS = {
@@ -98,7 +98,7 @@ class RoverEstimatorNode(Node):
         # the executor never waits on the inputs: _step takes what is queued on them every
         # step_period_s (one wake-up per step, not one per message; ~400 messages a second)
         self.inputs = []
-        polled = PolledGroup()
+        polled = polled_group()
         for typ, topic, handler, depth, raw in inputs:
             sub = self.create_subscription(typ, topic, never_called, depth, raw=raw,
                                            callback_group=polled)
