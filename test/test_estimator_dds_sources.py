@@ -20,13 +20,13 @@ from terra_ros.nodes.monitor import Monitor, start_node, stop_process
 STEP_AT = 8.0
 
 
-def _replay(path, ros_env, tmp_path, name):
+def _replay(path, ros_env, tmp_path, name, rate=2.0):
     m = est = None
     try:
         m = Monitor(int(ros_env["ROS_DOMAIN_ID"]))
         est = start_node("estimator", {"use_sim_time": True}, ros_env,
                          log=open(tmp_path / f"estimator_{name}.log", "w"))
-        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", "2",
+        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", str(rate),
                             "--clock", "--wait-for-subscribers", "1", "--wait-timeout", "30", "--quiet"],
                            env=ros_env, capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stderr
@@ -54,14 +54,18 @@ def test_soil_step_tracked_by_the_node(ros_env, tmp_path):
     cfg, blk = synth.simulate_source(d, duration_s=15.0,
                                      effects=[SoilChange(at_s=STEP_AT, ratio=55 / 80)])
     path = synth.write_contract_bag(tmp_path / "step", blk, synth.contract_document(cfg, d))
-    m, est = _replay(path, ros_env, tmp_path, "step")
+    # at 1x (4000 messages a second), which gives the node's 2000-deep queues 2 s of slack:
+    # at 2x the first estimate of the window was 71.9 once in four suite runs (every later
+    # one 80-81, no reset, no rejection), read as a node starved by the loaded machine
+    # losing input; the failure message now carries the node's counters
+    m, est = _replay(path, ros_env, tmp_path, "step", rate=1.0)
     try:
         rows = list(m.estimates["kphi_prime"])
         t0 = 0.0                      # estimate stamps are bag stamps (the bag starts at 0)
         before = [v for t, v, s, _ in rows if 6.0 <= t - t0 <= STEP_AT - 0.1]
         after = [v for t, v, s, _ in rows if t - t0 >= STEP_AT + 5.0]
         assert before and after, (len(rows), rows[:2], rows[-2:])
-        assert all(abs(v / 80 - 1) < 0.10 for v in before), before
+        assert all(abs(v / 80 - 1) < 0.10 for v in before), (before, m.diagnostics[-1]["values"])
         assert all(abs(v / 55 - 1) < 0.10 for v in after), after
         diag = [x for x in list(m.diagnostics) if "model mismatch: the soil changed" in x["message"]]
         assert diag and all(x["level"] != "OK" for x in diag), m.diagnostics[-1]
