@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from .config import ConfigError, TestbedConfig, config_from_contract_yaml
+from .own_stamps import resample_to_base
 
 # ---------------------------------------------------------------------------------------
 # contract names
@@ -1380,23 +1381,21 @@ def read_bag(path, *, sim: bool = True, wheel: str | None = None) -> BagData:
 def _resample_to_wrench(per_topic: dict, diagnostics: list) -> tuple[np.ndarray, dict]:
     """Every topic at the wrench stamps: linear interpolation of each message at its own
     stamp (the wheel angle is continuous, unwrapped by the source); wrench stamps outside a
-    topic's span are dropped (no extrapolation)."""
-    base = per_topic[WRENCH][0]
-    lo, hi = base[0], base[-1]
-    for topic, (stamps, _) in per_topic.items():
-        lo, hi = max(lo, stamps[0]), min(hi, stamps[-1])
-    keep = (base >= lo) & (base <= hi)
-    common = base[keep]
-    columns = {}
+    topic's span are dropped (no extrapolation).  The rule is
+    :func:`~terra_ros.core.own_stamps.resample_to_base`, which the estimator node applies
+    message by message (:class:`~terra_ros.core.own_stamps.OwnStampAligner`)."""
+    base, wrench_vals = per_topic[WRENCH]
+    others = {topic: (stamps, np.column_stack(list(vals.values())))
+              for topic, (stamps, vals) in per_topic.items() if topic != WRENCH}
+    keep, common, at = resample_to_base(base, others)
+    columns = {k: v[keep] for k, v in wrench_vals.items()}
     for topic, (stamps, vals) in per_topic.items():
-        for k, v in vals.items():
-            if topic == WRENCH:
-                columns[k] = v[keep]
-            else:
-                columns[k] = np.interp(common.astype(float), stamps.astype(float), v)
-        if topic != WRENCH:
-            diagnostics.append(f"{topic}: own stamps ({len(stamps)} messages), interpolated "
-                               f"to the {WRENCH} stamps")
+        if topic == WRENCH:
+            continue
+        for i, k in enumerate(vals):
+            columns[k] = at[topic][:, i]
+        diagnostics.append(f"{topic}: own stamps ({len(stamps)} messages), interpolated "
+                           f"to the {WRENCH} stamps")
     if len(common) < len(base):
         diagnostics.append(f"{WRENCH}: {len(base) - len(common)} samples outside the other "
                            "topics' time span, dropped")

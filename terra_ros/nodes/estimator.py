@@ -45,6 +45,7 @@ from std_srvs.srv import Trigger
 import yaml
 
 from ..core.bagio import declared_rate_checked
+from ..core.own_stamps import OwnStampAligner
 from ..core.config import config_from_contract_yaml
 from ..core.samples import declared_channels
 from ..core.estimator import ESTIMATE_UNITS, EstimatorParams, OnlineEstimator, Sample
@@ -77,8 +78,15 @@ PARAMS = {
     "sinkage_absent_s": (2.0, "no wheel/sinkage while the wrench flows this long: sinkage is "
                          "not measured (CONTRACT), estimated as a state [s]", (1e-3, 3600.0)),
     "own_stamps_after": (500, "wrench messages without one exact stamp match on every topic "
-                         "after which each message is used at its own stamp (latest of each "
-                         "topic)", (1, 10**9)),
+                         "after which each message is used at its own stamp (the other topics "
+                         "interpolated at the wrench stamps, as offline)", (1, 10**9)),
+    "own_stamps_wait_s": (1.0, "own stamps: a wrench sample that a topic has no message at or "
+                          "after yet is dropped (the topic named) once the wrench stamps are "
+                          "this far past it and the topic has been silent this long [s]",
+                          (1e-3, 3600.0)),
+    "own_stamps_reorder_s": (0.0, "own stamps: messages may arrive this far out of stamp order "
+                             "on their topic and are still sorted in (samples wait this much "
+                             "longer) [s]", (0.0, 60.0)),
     "diagnostics_name": ("", "DiagnosticStatus.name ('' = terra_ros + the node's full name: "
                          "terra_ros/estimator, terra_ros/fl/estimator)"),
 }
@@ -205,7 +213,10 @@ class EstimatorNode(Node):
         self.sinkage_absent_s = float(p["sinkage_absent_s"])
         self.own_stamps_after = int(p["own_stamps_after"])
         self._first_wrench_wall: float | None = None
-        self._latest: list = [None, None, None, None]
+        self.aligner: OwnStampAligner | None = None       # own-stamps mode (core.own_stamps)
+        self.own_wait_s = float(p["own_stamps_wait_s"])
+        self.own_reorder_s = float(p["own_stamps_reorder_s"])
+        self._own_seen: tuple = ((0,), -math.inf)     # (drop counts, when they last moved)
         self._wrench_at_mode = 0
 
         depth = int(p["qos_depth"])
@@ -351,15 +362,12 @@ class EstimatorNode(Node):
         if slot == 0 and self._first_wrench_wall is None:
             self._first_wrench_wall = now
         if self.own_stamps:
-            # each topic on its own clock/rate: a wrench message is a sample, with the
-            # latest message of every other topic (held; CONTRACT "Channels not measured")
-            self._latest[slot] = msg
-            if slot == 0 and all(m is not None for k, m in enumerate(self._latest)
-                                 if not (k == 1 and self.sinkage_absent)):
-                parts = list(self._latest)
-                if self.sinkage_absent:
-                    parts[1] = None
-                self._on_sample(stamp_ns, tuple(parts))
+            # each topic on its own clock/rate (CONTRACT "Channels not measured"): the
+            # aligner interpolates the others at the wrench stamps; _emit_aligned takes them
+            if isinstance(msg, msgs.MessageError):
+                self._rejected(str(msg), "malformed message")
+            else:
+                self.aligner.add(slot, stamp_ns, msg)
             return
         if slot == 0 and not self.sinkage_absent and self.n_received[1] == 0 \
                 and now - self._first_wrench_wall > self.sinkage_absent_s:
@@ -367,14 +375,58 @@ class EstimatorNode(Node):
         if slot == 0 and self.pairer.first_complete_ns is None \
                 and self.n_received[0] - self._wrench_at_mode > self.own_stamps_after \
                 and all(self.n_received[k] for k in range(4) if not (k == 1 and self.sinkage_absent)):
-            self.own_stamps = True
-            self.get_logger().warning("no exact stamp match across the measurement topics: "
-                                      "using each message at its own stamp")
+            self._start_own_stamps()
+            self.aligner.add(slot, stamp_ns, msg)
+            return
         if slot == 0 and self.sinkage_absent:
             self.pairer.add(1, stamp_ns, _ABSENT)
         parts = self.pairer.add(slot, stamp_ns, msg)
         if parts is not None:
             self._on_sample(stamp_ns, parts)
+
+    def _start_own_stamps(self) -> None:
+        """Switch to own stamps: every message at its own stamp, the other topics interpolated
+        at the wrench stamps (:class:`~terra_ros.core.own_stamps.OwnStampAligner`, the rule
+        ``read_bag`` applies offline).  The messages the pairer holds (none of them paired)
+        go into the aligner first, so the samples from the start are those offline gives."""
+        self.own_stamps = True
+        present = (2, 3) if self.sinkage_absent else (1, 2, 3)
+        self.aligner = OwnStampAligner(
+            4, present, wait_ns=int(self.own_wait_s * 1e9),
+            reorder_ns=int(self.own_reorder_s * 1e9), max_pending=self.pairer.max_pending,
+            max_buffer=self.pairer.max_pending,
+            jump_ns=int(float(getattr(self.params, "reset_jump_s", 1.0)) * 1e9))
+        held = sorted(self.pairer.pending.items())
+        self.pairer.pending.clear()
+        for stamp, parts in held:
+            for slot, m in enumerate(parts):
+                if m is not None and m is not _ABSENT and not isinstance(m, msgs.MessageError):
+                    self.aligner.add(slot, stamp, m)
+        self.get_logger().warning("no exact stamp match across the measurement topics: "
+                                  "using each message at its own stamp (the other topics "
+                                  "interpolated at the wrench stamps)")
+
+    def _emit_aligned(self) -> None:
+        """The wrench samples the aligner has made final, into the estimator (the block path
+        when it takes them, else one by one).  A topic silent for ``own_stamps_wait_s`` is
+        quiet: the samples it cannot resolve are dropped once the wrench has moved on."""
+        al = self.aligner
+        if al is None or not al.pending():
+            return
+        now = time.monotonic()
+        quiet = frozenset(k for k in range(4) if self.last_rx[k] is None
+                          or now - self.last_rx[k] > self.own_wait_s)
+        got = al.ready(quiet)
+        if got is None:
+            return
+        stamps, cols = got
+        w, j, c = cols[0], cols[2], cols[3]
+        z = None if cols[1] is None else cols[1][:, 0]
+        if self.est is not None and self._feed_block(stamps, w, z, j, c):
+            return
+        sink = [_ABSENT] * len(stamps) if z is None else [(v,) for v in z.tolist()]
+        for st, wi, si, ji, ci in zip(stamps.tolist(), w.tolist(), sink, j.tolist(), c.tolist()):
+            self._on_sample(st, (tuple(wi), si, tuple(ji), tuple(ci)))
 
     def _set_sinkage_absent(self) -> None:
         """No /wheel/sinkage: sinkage is not measured; pair the other three topics."""
@@ -395,6 +447,8 @@ class EstimatorNode(Node):
                 self.pairer.first_complete_ns = done[0]
             self.pairer.last_complete_ns = done[-1]
         self._wrench_at_mode = self.n_received[0]      # own-stamp detection starts again
+        if self.aligner is not None:
+            self.aligner.drop_topic(1)
         self.get_logger().info("no sinkage topic: sinkage is not measured, estimated as a state")
 
     def _drain(self) -> None:
@@ -440,6 +494,7 @@ class EstimatorNode(Node):
         carry, self._carry = self._carry, [[], [], [], []]
         taken = [c + t for c, t in zip(carry, taken)]
         if not any(taken):
+            self._emit_aligned()           # own stamps: a topic gone quiet lets samples go
             return
         if self.pairer.pending:
             self._settle_pending(taken)
@@ -451,6 +506,7 @@ class EstimatorNode(Node):
             for slot, got in enumerate(taken):
                 if k < len(got):
                     self._on_message(slot, got[k])
+        self._emit_aligned()
 
     def _settle_pending(self, taken) -> None:
         """Back to the lockstep path after the message-by-message one: the messages at the
@@ -737,6 +793,7 @@ class EstimatorNode(Node):
         if self.last_drop and now - self.last_drop[0] < self.event_hold:
             miss = ", ".join(f"{t}: {n}" for t, n in self.pairer.missing.items() if n)
             problems.append(("WARN", f"unpaired messages dropped ({dropped} stamps; missing {miss})"))
+        problems += self._own_stamp_problems(now)
         if self.last_reject and now - self.last_reject[0] < self.event_hold:
             counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejected_reasons.items()))
             problems.append(("WARN", f"rejected samples ({counts}); last: {self.last_reject[1]}"))
@@ -758,6 +815,11 @@ class EstimatorNode(Node):
                   "estimates_published": self.n_published}
         for topic, n in zip(self.topic_names, self.n_received):
             values["received " + topic] = n
+        if self.aligner is not None:
+            values["own_stamps_pending"] = self.aligner.pending()
+            for k, c in self.aligner.counts().items():
+                values["own stamps " + self.topic_names[k]] = ", ".join(
+                    f"{name} {v}" for name, v in c.items())
         if self.phase_origin_ns is not None:
             values["phase_origin_stamp_ns"] = self.phase_origin_ns
         e = self.est.estimate() if self.est is not None else None
@@ -774,6 +836,36 @@ class EstimatorNode(Node):
                 values["channel faults"] = ", ".join(f"{k}: {v}" for k, v in
                                                      sorted(self.est.faults.items()))
         return level, message, values
+
+    def _own_stamp_problems(self, now: float) -> list:
+        """Own stamps: wrench samples dropped because a topic had no message at or after them
+        in time (named), messages further out of order than ``own_stamps_reorder_s``; held
+        for ``event_hold_s`` after the count last moved."""
+        al = self.aligner
+        if al is None:
+            return []
+        counts = al.counts()
+        key = (al.overflow,) + tuple((k, c.get("waited_out", 0), c.get("late", 0))
+                                     for k, c in counts.items())
+        if key != self._own_seen[0]:
+            self._own_seen = (key, now)
+        if now - self._own_seen[1] >= self.event_hold:
+            return []
+        out = []
+        wrench = self.topic_names[0]
+        for k, c in counts.items():
+            if c.get("waited_out"):
+                out.append(("WARN", f"own stamps: {c['waited_out']} {wrench} samples dropped "
+                            f"waiting for {self.topic_names[k]} (no message at or after their "
+                            f"stamps within own_stamps_wait_s = {self.own_wait_s:g} s)"))
+            if c.get("late"):
+                out.append(("WARN", f"own stamps: {c['late']} messages on {self.topic_names[k]} "
+                            "later than own_stamps_reorder_s "
+                            f"= {self.own_reorder_s:g} s behind their topic's newest stamp"))
+        if al.overflow:
+            out.append(("WARN", f"own stamps: {al.overflow} {wrench} samples dropped, more "
+                        f"than {al.max_pending} waiting"))
+        return out
 
     def _publish_diagnostics(self) -> None:
         # the estimate timer runs on the node clock; when a /clock source stops (a bag at its
