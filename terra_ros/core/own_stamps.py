@@ -160,6 +160,27 @@ class OwnStampAligner:
         if k != 0 and len(st) > self.max_buffer:
             del st[:len(st) - self.max_buffer], top.values[:len(top.values) - self.max_buffer]
 
+    def add_many(self, k: int, stamps_ns, rows) -> None:
+        """Messages of topic ``k`` at once (``stamps_ns`` int64 array, ``rows`` a list of
+        value rows): appended in one go when they continue the topic in increasing order,
+        else one by one (:meth:`add`)."""
+        top = self.base if k == 0 else self.topics.get(k)
+        n = len(stamps_ns)
+        if top is None or n == 0:
+            return
+        first, last = int(stamps_ns[0]), int(stamps_ns[-1])
+        st = top.stamps
+        if (not st or first > st[-1]) and (top.newest is None or first > top.newest) \
+                and (k != 0 or self.last_out is None or first > self.last_out) \
+                and (n == 1 or bool(np.all(np.diff(stamps_ns) > 0))) \
+                and (k == 0 or len(st) + n <= self.max_buffer):
+            st.extend(np.asarray(stamps_ns, np.int64).tolist())
+            top.values.extend(rows)
+            top.newest = last
+            return
+        for t, row in zip(np.asarray(stamps_ns, np.int64).tolist(), rows):
+            self.add(k, t, row)
+
     def _restart(self, k: int, top: _Topic) -> None:
         self.restarts += 1
         top.stamps.clear()
@@ -224,9 +245,9 @@ class OwnStampAligner:
         if not drop:
             return None
         stamps = np.array([bst[i] for i in out], np.int64)
-        rows = [np.array([base.values[i] for i in out], float).reshape(len(out), -1)]
-        cols: list = [rows[0]] + [None] * (self.n - 1)
+        cols: list = [None] * self.n
         if out:
+            cols[0] = np.array([base.values[i] for i in out], float).reshape(len(out), -1)
             for k, tp in self.topics.items():
                 lo = max(0, bisect_right(tp.stamps, int(stamps[0])) - 1)
                 hi = min(len(tp.stamps), bisect_left(tp.stamps, int(stamps[-1])) + 1)

@@ -496,6 +496,8 @@ class EstimatorNode(Node):
         if not any(taken):
             self._emit_aligned()           # own stamps: a topic gone quiet lets samples go
             return
+        if self.own_stamps and self._own_stamps_blocks(taken):
+            return
         if self.pairer.pending:
             self._settle_pending(taken)
         if self._lockstep(taken):
@@ -507,6 +509,25 @@ class EstimatorNode(Node):
                 if k < len(got):
                     self._on_message(slot, got[k])
         self._emit_aligned()
+
+    def _own_stamps_blocks(self, taken) -> bool:
+        """Own stamps: each topic's messages of a poll read as one block into the aligner
+        (the order between topics does not matter to it), then the samples made final go
+        in.  False (nothing done) when a block is unreadable: message by message then."""
+        decoded = []
+        for slot, got in enumerate(taken):
+            if got:
+                dec = decode_block(slot, got)
+                if dec is None:
+                    return False
+                decoded.append((slot, dec))
+        now = time.monotonic()
+        for slot, (stamps, rows) in decoded:
+            self.n_received[slot] += len(stamps)
+            self.last_rx[slot] = now
+            self.aligner.add_many(slot, stamps, rows.tolist())
+        self._emit_aligned()
+        return True
 
     def _settle_pending(self, taken) -> None:
         """Back to the lockstep path after the message-by-message one: the messages at the
