@@ -6,7 +6,10 @@ and the status name carries the namespace (``terra_ros/fl/estimator``).
 
 Subscribes to the contract measurement topics and ``testbed/config`` (transient local),
 pairs the four messages of a sample by identical header stamp (bounded buffer; unpaired
-messages are dropped and reported), feeds :meth:`OnlineEstimator.update` and publishes at
+messages are dropped and reported) or, for topics on their own clocks and rates, interpolates
+the other topics at each wrench stamp as ``read_bag`` does
+(:class:`~terra_ros.core.own_stamps.OwnStampAligner`, :meth:`EstimatorNode._start_own_stamps`),
+feeds :meth:`OnlineEstimator.update` and publishes at
 ``publish_rate_Hz`` (on the wall clock from the input thread; with ``use_sim_time`` on a
 node-clock timer, so a replay's /clock paces it):
 
