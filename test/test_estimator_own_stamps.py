@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from dataclasses import replace
 import sys
 import time
 
@@ -32,9 +33,13 @@ EVERY = {bagio.JOINTS: 20, bagio.SINKAGE: 10}
 NAMES = ("kphi_prime", "amplitude_Pa")
 
 
-def _own_clock_bag(path, duration_s=6.0, mode="all"):
+def _own_clock_bag(path, duration_s=6.0, mode="all", nan_carriage=()):
     d = synth.SourceDraw("smooth", 80.0, 30.0, 0.025, 0.9, True, (-1, 1, 1), 0.4, 15.0, 11)
     cfg, blk = synth.simulate_source(d, duration_s=duration_s)
+    if nan_carriage:                      # a few carriage messages NaN (a sensor glitch)
+        v = np.array(blk.carriage_speed_m_s, float)
+        v[list(nan_carriage)] = np.nan
+        blk = replace(blk, carriage_speed_m_s=v)
     # without sinkage the source says so (channels:); undeclared, the node takes the topic
     # as absent only after sinkage_absent_s of wall time (docs/estimator.md)
     doc = synth.contract_document(cfg, d, channels=None if mode == "all" else
@@ -68,10 +73,16 @@ def _node(args=()):
     return node
 
 
-@pytest.mark.parametrize("mode", ["all", "no_sinkage"])
-def test_the_node_gives_the_offline_samples_and_estimate(ros_domain, tmp_path, mode):
-    path = _own_clock_bag(tmp_path / "own", mode=mode)
+@pytest.mark.parametrize("mode, nan", [("all", ()), ("no_sinkage", ()), ("torque_nan", ()),
+                                       ("all", (1500, 3001, 4444))])
+def test_the_node_gives_the_offline_samples_and_estimate(ros_domain, tmp_path, mode, nan):
+    """Lower rates, shifted clocks; sinkage absent (declared); torque NaN throughout; NaN
+    in a few carriage messages (the wrench samples next to them are rejected, on both
+    sides alike)."""
+    path = _own_clock_bag(tmp_path / "own", mode=mode, nan_carriage=nan)
     bag = bagio.read_bag(path)
+    rejected = int(np.count_nonzero(~np.isfinite(bag.carriage_speed_m_s)))
+    assert (rejected > 0) == bool(nan)
     assert any("own stamps" in d for d in bag.diagnostics)
     final, _ = estimate_arrays(bag.config, bag)
     try:
@@ -82,8 +93,8 @@ def test_the_node_gives_the_offline_samples_and_estimate(ros_domain, tmp_path, m
         node._consume([[], [], [], []])
         level, message, values = node.status()
         assert values["own_stamps"] is True
-        assert values["samples_accepted"] == len(bag), (values, len(bag))
-        assert values["samples_rejected"] == 0 and values["unpaired_dropped"] == 0
+        assert values["samples_accepted"] == len(bag) - rejected, (values, len(bag))
+        assert values["samples_rejected"] == rejected and values["unpaired_dropped"] == 0
         assert node.aligner.emitted == len(bag)
         assert "own stamps:" not in message, message
         e = node.est.estimate()
