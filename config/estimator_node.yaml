@@ -16,7 +16,7 @@
     poll_period_s: 0.05                # the measurement queues are taken every 50 ms (steady clock)
     qos_depth: 2000                    # history depth of the measurement subscriptions
     own_stamps_after: 500              # wrench messages without an exact stamp match: then own stamps
-    own_stamps_wait_s: 1.0             # own stamps: how long a sample waits for a quiet topic
+    own_stamps_wait_s: 2.0             # own stamps: how long a sample waits for a quiet topic
     own_stamps_reorder_s: 0.0          # own stamps: messages this far out of stamp order sorted in
     diagnostics_name: ""               # '' = terra_ros + the node's full name (terra_ros/fl/estimator)
     use_sim_time: false                # true with a /clock source (wheel_sim publish_clock, bag --clock)

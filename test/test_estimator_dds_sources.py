@@ -20,13 +20,13 @@ from terra_ros.nodes.monitor import Monitor, start_node, stop_process
 STEP_AT = 8.0
 
 
-def _replay(path, ros_env, tmp_path, name):
+def _replay(path, ros_env, tmp_path, name, rate=2):
     m = est = None
     try:
         m = Monitor(int(ros_env["ROS_DOMAIN_ID"]))
         est = start_node("estimator", {"use_sim_time": True}, ros_env,
                          log=open(tmp_path / f"estimator_{name}.log", "w"))
-        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", "2",
+        r = subprocess.run([sys.executable, "-m", "terra_ros.cli", "replay", str(path), "--rate", str(rate),
                             "--clock", "--wait-for-subscribers", "1", "--wait-timeout", "30", "--quiet"],
                            env=ros_env, capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stderr

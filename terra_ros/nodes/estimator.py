@@ -83,7 +83,7 @@ PARAMS = {
     "own_stamps_after": (500, "wrench messages without one exact stamp match on every topic "
                          "after which each message is used at its own stamp (the other topics "
                          "interpolated at the wrench stamps, as offline)", (1, 10**9)),
-    "own_stamps_wait_s": (1.0, "own stamps: a wrench sample that a topic has no message at or "
+    "own_stamps_wait_s": (2.0, "own stamps: a wrench sample that a topic has no message at or "
                           "after yet is dropped (the topic named) once the wrench stamps are "
                           "this far past it and the topic has been silent this long [s]",
                           (1e-3, 3600.0)),
