@@ -212,6 +212,9 @@ def test_command_runs_unchanged_on_a_second_generated_wheel(tmp_path, capsys):
     # the declared model is the truth here: held out, it predicts the sinkage to ~0.1 mm
     assert js["heldout_rms"]["before"]["sinkage_m"] < 2e-4
     assert "pressing" not in js and (out / "report.md").is_file()
+    # a grouser wheel: the mean model is the rim's, and the command says so (stderr, JSON, report)
+    assert len(js["notes"]) == 1 and "12 grousers of 5 mm: the mean model is the rim's" in js["notes"][0]
+    assert js["notes"][0] in err and "**Note:** wheel with 12 grousers" in (out / "report.md").read_text()
     assert (out / "before_after.png").stat().st_size < 200_000
 
 

@@ -81,6 +81,8 @@ def run(args) -> int:
         say(f"reading {label}")
         try:
             bag = bagio.read_bag(path, sim=False, wheel=wheel)      # never /sim/
+            for note in bag.diagnostics:        # what the reader did to the bag (rate, stamps)
+                say(f"reader: {note}")
             data = RunData.from_bag(bag, source=label)
             if args.declared_model == "classic":
                 d = data.declared
@@ -94,6 +96,7 @@ def run(args) -> int:
                 raise
             raise CommandError(f"{path}: {exc}") from None
         res["declared_model"]["analysed_as"] = args.declared_model
+        res["reader_notes"] = list(bag.diagnostics)
         if args.report:
             name = Path(path).name + ("" if label == path else "_" + wheel.strip("/").replace("/", "_"))
             out = Path(args.report) if len(items) == 1 else Path(args.report) / name
@@ -114,6 +117,8 @@ def run(args) -> int:
 def _print_summary(j):
     from ..core.analysis.report import UNITS
     print(f"{j['source']}: {j['conclusion']}")
+    for note in j.get("reader_notes", ()):
+        print(f"  reader: {note}")
     for e in j["effects"]:
         fr = "" if e["frequency_rad_s"] is None else f" at {e['frequency_rad_s']:.4g} rad/s"
         print(f"  {e['name']} [{e['kind']}]{fr}: " + ", ".join(

@@ -60,10 +60,13 @@ def run(args) -> int:
                                with_alt=not args.no_other_geometry)
     summ = steady_loop.summary(res)
     h = summ["heldout_rms"]
-    say("held-out sinkage RMS: before %.2f mm, after %.2f mm; interpolation %.2f mm; repeat "
-        "scatter %.2f mm" % (h["before"]["sinkage_m"] * 1e3, h["after"]["sinkage_m"] * 1e3,
-                             summ["baseline_rms"]["sinkage_m"] * 1e3,
-                             summ["repeat_scatter"]["sinkage_m"] * 1e3))
+
+    def mm(v):                     # None: not available (no repeats, no neighbouring level)
+        return "n/a" if v is None else f"{v * 1e3:.2f} mm"
+
+    say(f"held-out sinkage RMS: before {mm(h['before']['sinkage_m'])}, after "
+        f"{mm(h['after']['sinkage_m'])}; interpolation {mm(summ['baseline_rms']['sinkage_m'])}; "
+        f"repeat scatter {mm(summ['repeat_scatter']['sinkage_m'])}")
     if args.report:
         cmd = "terra-ros steady " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 2 and sys.argv[1] == "steady" else \

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -128,8 +128,70 @@ def load_preset(path: str | Path) -> SteadyPreset:
             raise ConfigError(f"{p}: steady.{k} must be preset, wheel or plates")
     if s.grid_points < 20 or s.nodes < 4:
         raise ConfigError(f"{p}: steady.grid_points >= 20 and steady.nodes >= 4 needed")
+    _check_settings(p, s)
+    _check_model_sections(p, doc)
     cfg = config_from_dict({k: v for k, v in doc.items() if k != "steady"}, name=p.stem)
     return SteadyPreset(cfg, s, str(p))
+
+
+#: keys a steady preset must state: the geometry and the soil prior the fit is centred on (a
+#: missing or misspelt one would otherwise fall back to the thesis' wheel or soil, silently)
+_PRESET_REQUIRED = {"wheel": ("radius_m", "width_m"),
+                    "soil": ("phi_deg", "K_m", "kphi_prime", "n", "gamma_N_per_m3")}
+
+
+def _check_model_sections(p: Path, doc: Mapping) -> None:
+    """Required keys present; no unknown key in the sections the steady model reads."""
+    from .config import DynamicParams
+    soil_key = "soil" if "soil" in doc or "soil_prior" not in doc else "soil_prior"
+    for sec, keys in _PRESET_REQUIRED.items():
+        name = soil_key if sec == "soil" else sec
+        d = doc.get(name)
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{p}: missing section {name}: (needs {', '.join(keys)})")
+        miss = [k for k in keys if k not in d]
+        if miss:
+            raise ConfigError(f"{p}: {name}.{miss[0]}: missing (a steady preset states "
+                              f"{', '.join(keys)})")
+    known = {"wheel": {"radius_m", "width_m", "grousers"},
+             soil_key: {f.name for f in fields(SoilParams)},
+             "contact": {f.name for f in fields(ContactParams)},
+             "dynamic": {f.name for f in fields(DynamicParams)}}
+    for sec, names in known.items():
+        d = doc.get(sec)
+        if isinstance(d, Mapping):
+            bad = [k for k in d if k not in names]
+            if bad:
+                raise ConfigError(f"{p}: {sec}.{bad[0]}: unknown key (known: "
+                                  f"{', '.join(sorted(names))})")
+
+
+def _check_settings(p: Path, s: SteadySettings) -> None:
+    """Ranges of the ``steady:`` values (a wrong one would fail late or give no result)."""
+    def need(ok, key, what):
+        if not ok:
+            raise ConfigError(f"{p}: steady.{key} {what} (got {getattr(s, key)!r})")
+
+    need(s.max_slip_angle_deg >= 0, "max_slip_angle_deg", "must be >= 0")
+    need(-1.0 <= s.min_slip < s.max_slip <= 1.0, "min_slip", "must be below steady.max_slip, "
+         "both in [-1, 1]")
+    need(0 <= s.slip_level_decimals <= 6, "slip_level_decimals", "must be in [0, 6]")
+    need(s.carriage_speed_m_s > 0, "carriage_speed_m_s", "must be > 0")
+    for key in ("kphi_prior_sd_rel", "phi_prior_sd_deg", "K_prior_sd_rel", "eta_prior_sd",
+                "sinkage_floor_m", "force_floor_N"):
+        need(getattr(s, key) > 0, key, "must be > 0")
+    for key in ("eta_bounds", "phi_bounds_deg"):
+        b = getattr(s, key)
+        need(len(b) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                 and math.isfinite(x) for x in b) and 0 < b[0] < b[1], key,
+             "must be two numbers [low, high] with 0 < low < high")
+    need(s.phi_bounds_deg[1] < 90, "phi_bounds_deg", "must stay below 90 deg")
+    need(s.alt_radius_m >= 0 and s.alt_width_m >= 0 and (s.alt_radius_m > 0) == (s.alt_width_m > 0),
+         "alt_radius_m", "and steady.alt_width_m must both be > 0 (or both 0: no other geometry)")
+    need(s.grid_points <= 5000, "grid_points", "must be <= 5000")
+    need(s.nodes <= 256, "nodes", "must be <= 256")
+    need(s.workers >= 1, "workers", "must be >= 1")
+    need(s.phi_profile_points >= 0, "phi_profile_points", "must be >= 0")
 
 
 # ---------------------------------------------------------------------------------------
@@ -191,6 +253,52 @@ def _number(text: str, col: str, line: int, path: str) -> float:
     return v
 
 
+def read_csv_table(p: Path) -> tuple[list, list, list]:
+    """(header, rows as lists of field texts, file line of each row) of a CSV file.
+
+    Tolerated, as spreadsheets and other tools write them: a UTF-8 byte-order mark, CRLF line
+    ends, quoted fields, spaces around the column names, ``;`` or tab instead of ``,`` (chosen
+    from the header line), blank lines, rows whose every field is empty, and comment lines that
+    start with ``#``; text that is not UTF-8 is read as Latin-1.  A duplicated column name or
+    a row with more or fewer fields than the header is a one-line :class:`SteadyInputError`
+    naming the line.
+    """
+    if not p.is_file():
+        raise SteadyInputError(f"trials file not found: {p}")
+    raw = p.read_bytes()
+    if b"\x00" in raw:
+        raise SteadyInputError(f"{p}: not a text CSV file (binary content)")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:          # a Latin-1 / Windows-1252 file: numbers are ASCII
+        text = raw.decode("latin-1")
+    numbered = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
+        return [], [], []
+    first = numbered[0][1]
+    delim = max((",", ";", "\t"), key=first.count)
+    try:
+        parsed = list(csv.reader([ln for _, ln in numbered], delimiter=delim))
+    except csv.Error as exc:
+        raise SteadyInputError(f"{p}: malformed CSV ({exc})") from None
+    header = [h.strip() for h in parsed[0]]
+    dup = sorted({h for h in header if header.count(h) > 1 and h})
+    if dup:
+        raise SteadyInputError(f"{p}: line {numbered[0][0]}: column {dup[0]!r} appears "
+                               f"{header.count(dup[0])} times in the header")
+    rows, lines = [], []
+    for (line, _), fields in zip(numbered[1:], parsed[1:]):
+        if not any(f.strip() for f in fields):
+            continue
+        if len(fields) != len(header):
+            raise SteadyInputError(f"{p}: line {line}: {len(fields)} fields, the header has "
+                                   f"{len(header)}")
+        rows.append(fields)
+        lines.append(line)
+    return header, rows, lines
+
+
 def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
                 ) -> tuple[Trials, DomainReport]:
     """Read a trials CSV (the CMU format, see data/cmu_single_wheel/README.md).
@@ -201,19 +309,9 @@ def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
     (skid, slip angle) are counted by reason.
     """
     p = Path(path)
-    if not p.is_file():
-        raise SteadyInputError(f"trials file not found: {p}")
-    try:
-        with p.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-            header = rows[0].keys() if rows else []
-    except UnicodeDecodeError:
-        raise SteadyInputError(f"{p}: not a text CSV file") from None
-    except csv.Error as exc:
-        raise SteadyInputError(f"{p}: malformed CSV ({exc})") from None
+    header, rows, lines = read_csv_table(p)
     if not rows:
         raise SteadyInputError(f"{p}: no trials (empty file or header only)")
-    header = list(header)
     for c in _NEEDED:
         if c not in header:
             raise SteadyInputError(f"{p}: missing column {c!r}")
@@ -232,9 +330,8 @@ def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
     opt = [c for c in ("avg_Vx_mm_s", "avg_Vry_mm_s") if c in header]
     vals = {c: np.empty(len(rows)) for c in cols + opt}
     for k, r in enumerate(rows):
-        line = k + 2
         for c in cols + opt:
-            vals[c][k] = _number(r.get(c), c, line, str(p))
+            vals[c][k] = _number(r[header.index(c)], c, lines[k], str(p))
     z = vals[zc] * zscale
     # out-of-domain trials (slip angle, skid) may bury the wheel: only beyond its diameter
     # twice over is a depth a unit error there; in the domain it must stay below the radius
@@ -242,16 +339,20 @@ def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
     if big.size:
         k = int(big[0])
         raise SteadyInputError(
-            f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is far beyond the wheel radius "
+            f"{p}: line {lines[k]}: sinkage {z[k]:.4g} m is far beyond the wheel radius "
             f"{wheel.radius_m:g} m (millimetres given as metres?)")
     if np.any(z < -0.005):
         k = int(np.nonzero(z < -0.005)[0][0])
-        raise SteadyInputError(f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is negative")
+        raise SteadyInputError(f"{p}: line {lines[k]}: sinkage {z[k]:.4g} m is negative")
     for c in ("std_DP_N", "std_Fz_N", zsc):
         if np.any(vals[c] < 0):
             k = int(np.nonzero(vals[c] < 0)[0][0])
-            raise SteadyInputError(f"{p}: line {k + 2}: {c} is negative")
+            raise SteadyInputError(f"{p}: line {lines[k]}: {c} is negative")
     slip, beta = vals["slip"], vals[angle]
+    if np.any(np.abs(slip) > 1.0 + 1e-9):
+        k = int(np.nonzero(np.abs(slip) > 1.0 + 1e-9)[0][0])
+        raise SteadyInputError(f"{p}: line {lines[k]}: slip {slip[k]:g} is outside [-1, 1] (a "
+                               "ratio, Eq. 3.17; percent given?)")
     s = settings
     reasons: dict[str, int] = {}
     ok = np.ones(len(rows), bool)
@@ -269,7 +370,7 @@ def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
     if big.size:
         k = int(big[0])
         raise SteadyInputError(
-            f"{p}: line {k + 2}: sinkage {z[k]:.4g} m is not below the wheel radius "
+            f"{p}: line {lines[k]}: sinkage {z[k]:.4g} m is not below the wheel radius "
             f"{wheel.radius_m:g} m (millimetres given as metres?)")
     sl = np.maximum(slip[ok], 0.0)
     key = np.round(sl, s.slip_level_decimals)
@@ -286,7 +387,7 @@ def read_trials(path: str | Path, wheel: WheelParams, settings: SteadySettings
                 carriage_speed_m_s=V, rim_speed_m_s=rim)
     if np.any(tr.normal_force_N <= 0):
         k = int(tr.row[np.argmin(tr.normal_force_N)])
-        raise SteadyInputError(f"{p}: line {k + 2}: normal force Fz_N <= 0 in a rolling trial "
+        raise SteadyInputError(f"{p}: line {lines[k]}: normal force Fz_N <= 0 in a rolling trial "
                                "(+ up is the load the soil carries)")
     rep = DomainReport(len(rows), int(ok.sum()), int((~ok).sum()), reasons,
                        [(float(level_slip[j]), int((level == j).sum())) for j in range(len(uniq))])

@@ -169,6 +169,73 @@ def heldout_work(trials, wheel, prior, scale, forms, workers, progress, extra=()
     return fixed["none"], after, fixed, sens, folds
 
 
+def _check_buoyancy(trials_csv, trials: st.Trials, cfg) -> None:
+    """Each load must at least float the wheel at its measured sinkage: a soil without any
+    strength (a liquid of the declared unit weight) carries gamma * b * A(z), A the circular
+    segment below the surface (Archimedes), and every real soil carries more.  A load below
+    that is in other units than N (or the sinkage in other units than m)."""
+    r, b, g = cfg.wheel.radius_m, cfg.wheel.width_m, cfg.soil.gamma_N_per_m3
+    z = np.clip(trials.sinkage_m, 0.0, r)
+    seg = r * r * np.arccos(1.0 - z / r) - (r - z) * np.sqrt(np.maximum(2 * r * z - z * z, 0.0))
+    floor = g * b * seg
+    bad = trials.normal_force_N < floor
+    if bad.any():
+        k = int(np.argmax(floor - trials.normal_force_N))
+        raise st.SteadyInputError(
+            f"{trials_csv}: {int(bad.sum())} of {len(trials)} trials carry less than the buoyancy "
+            f"of the wheel at their sinkage (e.g. Fz {trials.normal_force_N[k]:.4g} N at "
+            f"{trials.sinkage_m[k] * 1e3:.4g} mm, where a liquid of the declared unit weight "
+            f"{g:g} N/m^3 carries {floor[k]:.4g} N): forces not in N?")
+
+
+#: measured over the prior's sinkage (medians) beyond this either way is a unit slip
+SINKAGE_SCALE_LIMIT = 20.0
+
+
+def _check_sinkage_scale(trials_csv, trials: st.Trials, wheel, prior: st.Prior) -> None:
+    """The declared model at the preset's prior, at each trial's measured load, against the
+    measured sinkage: a ratio of medians beyond :data:`SINKAGE_SCALE_LIMIT` (k'phi off by
+    20^(n+1/2), two orders of magnitude, Eq. 4.9) is metres read as millimetres or the like."""
+    s = prior.settings
+    pred = st.steady_state(trials, wheel, st.ModelPoint(prior.soil, prior.contact), s.nodes,
+                           s.grid_points)["sinkage_m"]
+    ok = np.isfinite(pred)
+    if not ok.any():
+        return                              # the loads: _check_loads_carried says it
+    zm, zp = float(np.median(trials.sinkage_m[ok])), float(np.median(pred[ok]))
+    ratio = zm / zp if zp > 0 else math.inf
+    if not 1.0 / SINKAGE_SCALE_LIMIT <= ratio <= SINKAGE_SCALE_LIMIT:
+        raise st.SteadyInputError(
+            f"{trials_csv}: the measured sinkage (median {zm * 1e3:.4g} mm) is "
+            f"{max(ratio, 1 / ratio):.0f}x {'smaller' if ratio < 1 else 'larger'} than the "
+            f"preset's soil prior gives at the measured loads ({zp * 1e3:.4g} mm): sinkage in "
+            "other units (metres in a _mm column?), or a soil prior far off")
+
+
+def _check_loads_carried(trials_csv, trials: st.Trials, wheel, pred: dict) -> None:
+    """The fitted declared model must carry every measured load at a sinkage inside the wheel:
+    where it cannot (the steady solve has no contact sinkage), the forces or the sinkage are in
+    other units than N and m, or the soil prior is far off; a fit through such trials would
+    only reflect the penalty for them."""
+    bad = ~np.isfinite(pred["sinkage_m"])
+    if bad.any():
+        W = trials.normal_force_N[bad]
+        raise st.SteadyInputError(
+            f"{trials_csv}: the fitted model cannot carry {int(bad.sum())} of {len(trials)} "
+            f"measured loads (Fz {W.min():.4g}-{W.max():.4g} N) at any sinkage inside the "
+            f"{wheel.radius_m:g} m wheel; measured sinkages "
+            f"{trials.sinkage_m[bad].min() * 1e3:.4g}-{trials.sinkage_m[bad].max() * 1e3:.4g} mm "
+            "(forces not in N, or a soil prior far off?)")
+
+
+def grouser_note(wheel) -> str:
+    """What the steady loop does with a grouser wheel (said on stderr and in the JSON)."""
+    return (f"wheel with {wheel.grouser_count} grousers of {wheel.grouser_height_m * 1e3:g} mm: the "
+            "mean model is the rim's (Eqs. 4.9-4.11, radius and width as declared); the grousers "
+            "enter only the window-std prediction (Eqs. 5.3/5.7/5.8), their thrust and the soil "
+            "they carry are not in the mean forces or the sinkage")
+
+
 def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
              with_alt: bool = True) -> LoopResult:
     import time
@@ -182,6 +249,9 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
     progress(f"trials: {domain.used} in domain, {domain.out_of_domain} out of domain "
              f"({', '.join(f'{v} {k}' for k, v in domain.reasons.items()) or 'none'}); "
              f"{len(trials.level_slip)} slip levels")
+    _check_buoyancy(trials_csv, trials, cfg)
+    if cfg.wheel.has_grousers:
+        progress(grouser_note(cfg.wheel))
     if len(trials.level_slip) < 3:
         raise st.SteadyInputError(f"{trials_csv}: {len(trials.level_slip)} slip level(s) in the "
                                   "domain: leave-one-slip-level-out needs at least 3")
@@ -194,8 +264,13 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
                  if pressing["plates"] and pressing["wheel"] else "pressing: partial data")
     tt["read+pressing_s"] = time.perf_counter() - t0
     prior = make_prior(preset, pressing)
+    _check_sinkage_scale(trials_csv, trials, cfg.wheel, prior)
     scale = st.residual_scale(trials, s)
     scatter = st.repeat_scatter(trials)
+    if not all(math.isfinite(v) for v in scatter.values()):
+        progress("no slip level has repeats: no repeat scatter to score against; the fit scales "
+                 f"its residuals by the floors steady.sinkage_floor_m ({s.sinkage_floor_m:g} m) "
+                 f"and steady.force_floor_N ({s.force_floor_N:g} N)")
     base = st.rms_error(st.interpolation_baseline(trials), trials)
     base_x = st.rms_error(st.interpolation_baseline(trials, extrapolate=True), trials)
     forms = list(s.forms)
@@ -207,6 +282,7 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
                                               s.nodes, s.grid_points)
     progress("training fits (all levels): " + ", ".join(
         f"{k} {v.data_cost:.0f}" for k, v in full_fits.items()))
+    _check_loads_carried(trials_csv, trials, cfg.wheel, full_pred["none"])
     tt["full_fits_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     progress("held out by slip level (before: declared model; after: form chosen in each fold)")
@@ -305,6 +381,7 @@ def summary(res: LoopResult) -> dict:
     chosen = [_name(c) for c in res.heldout_after.chosen]
     out = {
         "data": res.data, "config": res.config,
+        "notes": [grouser_note(res.preset.cfg.wheel)] if res.preset.cfg.wheel.has_grousers else [],
         "domain": {"used": res.domain.used, "out_of_domain": res.domain.out_of_domain,
                    "reasons": res.domain.reasons,
                    "slip_levels": [{"slip": a, "trials": b} for a, b in res.domain.levels]},

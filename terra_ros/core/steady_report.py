@@ -132,7 +132,12 @@ def _ev(x) -> str:
 
 
 def heldout_targets(after: dict, before: dict, base: dict, scatter: dict) -> list:
-    """The issue's four held-out targets: (name, met, figures)."""
+    """The issue's four held-out targets: (name, met, figures); a figure that is not available
+    (None in the summary: no repeats, no neighbouring level) meets no target."""
+    def num(d):
+        return {k: math.nan if v is None else v for k, v in d.items()}
+
+    after, before, base, scatter = num(after), num(before), num(base), num(scatter)
     zb, za = before["sinkage_m"], after["sinkage_m"]
     return [
         ("sinkage after <= 0.5 x before", za <= 0.5 * zb, f"{za / zb:.2f} x"),
@@ -168,6 +173,8 @@ def markdown(res: LoopResult, fig_dir: str, command: str) -> str:
     a(f"**Domain:** {d['used']} trials used, {d['out_of_domain']} out of domain ("
       + ", ".join(f"{v} {k}" for k, v in d["reasons"].items()) + "); slip levels "
       + ", ".join(f"{x['slip']:.3f} ({x['trials']})" for x in d["slip_levels"]) + ".\n")
+    for note in s["notes"]:
+        a(f"**Note:** {note}.\n")
     h, b, rs = s["heldout_rms"], s["baseline_rms"], s["repeat_scatter"]
     a("## Held-out scores (leave one slip level out)\n")
     a("| | sinkage | drawbar pull | normal force |\n|---|---|---|---|")

@@ -11,7 +11,7 @@ import yaml
 from scipy import signal
 
 from ..config import TestbedConfig, config_from_contract_yaml
-from ..samples import CHANNELS
+from ..samples import CHANNELS, declared_channels
 
 
 class AnalysisError(ValueError):
@@ -34,6 +34,7 @@ class RunData:
     # -- construction ----------------------------------------------------------------------
     @classmethod
     def from_bag(cls, bag, source: str | None = None) -> "RunData":
+        _listed_but_absent(bag, str(source or bag.path))
         return cls(t_s=np.asarray(bag.t_s, float),
                    channels={ch: np.asarray(getattr(bag, ch), float) for ch in CHANNELS},
                    wheel_angle_rad=np.asarray(bag.wheel_angle_rad, float),
@@ -63,8 +64,16 @@ class RunData:
         for name, a in arrays.items():
             if a.shape != (n,):
                 raise AnalysisError(f"{self.source}: {name} has {a.shape} samples, expected {n}")
-            if not np.all(np.isfinite(a)):
-                raise AnalysisError(f"{self.source}: {name} holds non-finite values")
+            fin = np.isfinite(a)
+            if name in self.channels and not fin.any():
+                raise AnalysisError(
+                    f"{self.source}: {name} is not measured (its topic absent or NaN in every "
+                    f"message): terra-ros analyze compares all of {', '.join(CHANNELS)} with "
+                    "the model and needs each; terra-ros estimate works with those present")
+            if not fin.all():
+                k = int(np.argmin(fin))
+                raise AnalysisError(f"{self.source}: {name} holds {int((~fin).sum())} non-finite "
+                                    f"values of {n} (the first at sample {k})")
         dt = np.diff(self.t_s)
         if np.any(dt <= 0):
             raise AnalysisError(f"{self.source}: sample times do not increase")
@@ -74,7 +83,11 @@ class RunData:
             raise AnalysisError(f"{self.source}: samples are {1 / med:.4g} Hz apart but "
                                 f"/testbed/config declares run.sample_rate_Hz = {fs:g}")
         if np.max(np.abs(dt - med)) > 0.5 * med:
-            raise AnalysisError(f"{self.source}: sampling is not uniform (gaps in the data)")
+            k = int(np.argmax(np.abs(dt - med)))
+            raise AnalysisError(f"{self.source}: sampling is not uniform (gaps in the data: "
+                                f"{dt[k]:.4g} s between samples at t = {self.t_s[k] - self.t_s[0]:.4g} s "
+                                f"from the start, {med:.4g} s elsewhere); terra-ros analyze "
+                                "needs one uninterrupted run")
         if np.median(self.wheel_speed_rad_s) <= 0:
             raise AnalysisError(f"{self.source}: the wheel does not turn (omega_w <= 0)")
         # the model's domain 0 < eta z < r (as the estimator): sinkage in mm, or of another wheel
@@ -169,6 +182,19 @@ def independent_fraction(x, smooth_bins: int = 25) -> float:
     if s1 <= 0 or s2 <= 0:
         return 1.0
     return float(min(1.0, max(2.0 / n, s1 * s1 / (len(floor) * s2))))
+
+
+def _listed_but_absent(bag, source: str) -> None:
+    """A channel that /testbed/config lists as measured but that is NaN throughout is a fault
+    of the source, not an absent channel (CONTRACT, "Channels not measured")."""
+    try:
+        listed = declared_channels(yaml.safe_load(bag.config_yaml) or {})
+    except (yaml.YAMLError, ValueError):
+        return                          # the config reader says what is wrong with it
+    for ch in listed or ():
+        if not np.any(np.isfinite(np.asarray(getattr(bag, ch), float))):
+            raise AnalysisError(f"{source}: {ch} is listed in /testbed/config channels but NaN "
+                                "in every message (a fault of the source, not an absent channel)")
 
 
 def _decimation(text: str, cfg: TestbedConfig) -> int:

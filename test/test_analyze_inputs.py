@@ -1,0 +1,77 @@
+"""terra-ros analyze on bags that state less than the project's own: a channel not measured
+(topic absent, or NaN throughout), a listed channel that arrives as NaN, a gap in the samples.
+
+Each is a real MCAP bag in tmp_path through the real command line; each refusal is one line
+that names the channel or the gap (before: "sinkage_m holds non-finite values" for an absent
+topic, a listed-but-NaN channel and a single bad sample alike, and "gaps in the data" with no
+place or length).
+"""
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+
+from terra_ros import cli
+from terra_ros.core import bagio
+from terra_ros.core.analysis.effect_bags import CONFIG_DIR
+from terra_ros.core.config import contract_config_dict, load_config
+from terra_ros.core.testbed import simulate
+
+
+@pytest.fixture(scope="module")
+def run():
+    cfg = load_config(CONFIG_DIR / "smooth_wheel.yaml").with_overrides(duration_s=2)
+    return cfg, simulate(cfg)
+
+
+def _refused(capsys, path):
+    rc = cli.main(["analyze", str(path), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("terra-ros: error:") and "\n" not in err, err
+    return err
+
+
+def test_absent_sinkage_topic_is_named_as_not_measured(capsys, tmp_path, run):
+    cfg, blk = run
+    bagio.write_bag(tmp_path / "b", blk, contract_config_dict(cfg), omit_topics=("/wheel/sinkage",))
+    err = _refused(capsys, tmp_path / "b")
+    assert "sinkage_m is not measured (its topic absent or NaN in every message)" in err
+    assert "terra-ros estimate works with those present" in err
+
+
+def test_torque_nan_throughout_is_not_measured_unless_listed(capsys, tmp_path, run):
+    cfg, blk = run
+    blk = replace(blk, torque_Nm=np.full_like(blk.torque_Nm, np.nan))
+    doc = contract_config_dict(cfg)
+    bagio.write_bag(tmp_path / "unlisted", blk, doc)
+    assert "torque_Nm is not measured" in _refused(capsys, tmp_path / "unlisted")
+    doc["channels"] = ["drawbar_pull_N", "normal_force_N", "torque_Nm", "sinkage_m"]
+    bagio.write_bag(tmp_path / "listed", blk, doc)
+    err = _refused(capsys, tmp_path / "listed")
+    assert "torque_Nm is listed in /testbed/config channels but NaN in every message" in err
+
+
+def test_a_gap_is_named_with_its_place_and_length(capsys, tmp_path, run):
+    cfg, blk = run
+    keep = (blk.t_s < 0.8) | (blk.t_s >= 1.3)
+    blk = replace(blk, **{f.name: getattr(blk, f.name)[keep] for f in fields(blk)
+                          if np.shape(getattr(blk, f.name)) == keep.shape})
+    bagio.write_bag(tmp_path / "gap", blk, contract_config_dict(cfg), truth_samples=False)
+    err = _refused(capsys, tmp_path / "gap")
+    assert "gaps in the data: 0.501 s between samples at t = 0.799 s" in err
+
+
+def test_what_the_reader_changed_is_said(capsys, tmp_path, run):
+    """A declared rate the stamps contradict is replaced by the reader; analyze now says so
+    (before, it replaced it silently).  The bag lacks sinkage, so the run stops right after."""
+    cfg, blk = run
+    doc = contract_config_dict(cfg)
+    doc["run"]["sample_rate_Hz"] = 500.0
+    bagio.write_bag(tmp_path / "rate", blk, doc, omit_topics=("/wheel/sinkage",))
+    rc = cli.main(["analyze", str(tmp_path / "rate")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err[-1].startswith("terra-ros: error:") and "not measured" in err[-1]
+    assert any("reader: run.sample_rate_Hz: declared 500 Hz" in ln and "1000 Hz used" in ln
+               for ln in err), err
