@@ -74,6 +74,7 @@ BAD_VALUES = [
     ("run.slip", 1.0, "run.slip"),
     ("run.slip", -0.1, "run.slip"),
     ("run.slip", 1.5, "run.slip"),
+    ("run.slip", 25.0, "run.slip must be in [0, 1)"),    # percent: said as the slip's fault
     ("run.sample_rate_Hz", 0.0, "run.sample_rate_Hz"),
     ("contact.eta", -0.5, "contact.eta"),
     ("contact.eta", 60.0, "contact.eta"),         # eta * initial sinkage beyond the wheel
@@ -88,6 +89,8 @@ BAD_VALUES = [
     ("soil.gamma_N_per_m3", float("nan"), "soil.gamma_N_per_m3"),
     ("dynamic.frequency_law", "fourier", "dynamic.frequency_law"),
     ("sensor.filter_cutoff_Hz", 600.0, "sensor.filter_cutoff_Hz"),
+    ("wheel.radius_m", 100.0, "wheel.radius_m is over 5 m (millimetres given as metres?)"),
+    ("wheel.width_m", 75.0, "wheel.width_m is over 5 m"),
 ]
 
 
@@ -107,6 +110,22 @@ def test_impossible_value_names_the_key(tmp_path, key, value, needle):
         load_config(p)
     msg = str(exc.value)
     assert needle in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("command", ["sim", "record"])
+def test_wheel_in_millimetres_is_one_line_before_any_run(tmp_path, capsys, command):
+    """Before, `sim` ran a 100 m wheel and failed with 'sinkage left the model's domain
+    [0, 99.9) m'; `record` the same."""
+    from terra_ros.cli import main
+    d = _preset_dict()
+    d["wheel"].update(radius_m=100.0, width_m=75.0)
+    p = _write(tmp_path, d)
+    extra = ["--out", str(tmp_path / "bag")] if command == "record" else []
+    rc = main([command, "--config", str(p), "--duration", "1", *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == ("terra-ros: error: wheel.radius_m is over 5 m (millimetres "
+                               "given as metres?) (got 100.0)")
+    assert not (tmp_path / "bag").exists()
 
 
 # wrong types: (dotted key, value)

@@ -159,10 +159,13 @@ def _preset_doc():
     ("zero_floor", "steady.force_floor_N must be > 0"),
     ("grid_too_large", "steady.grid_points must be <= 5000"),
     ("alt_half", "steady.alt_radius_m and steady.alt_width_m"),
+    ("eta_outside_bounds", "contact.eta 1.15 is outside steady.eta_bounds [0.3, 1]"),
+    ("wheel_in_mm", "wheel.radius_m is over 5 m (millimetres given as metres?)"),
 ])
 def test_preset_with_holes_or_impossible_values_is_one_line(tmp_path, capsys, case, expect):
     """Before: a missing or misspelt wheel/soil key fell back to the thesis' wheel or soil
-    without a word, and the steady: ranges failed late (or ran with a 1e9-point grid)."""
+    without a word, the steady: ranges failed late (or ran with a 1e9-point grid), a prior
+    outside the fit's bounds and a 62.5 m wheel ran to a result."""
     d = _preset_doc()
     if case == "no_wheel":
         d.pop("wheel")
@@ -180,8 +183,12 @@ def test_preset_with_holes_or_impossible_values_is_one_line(tmp_path, capsys, ca
         d["steady"]["force_floor_N"] = 0.0
     elif case == "grid_too_large":
         d["steady"]["grid_points"] = 10 ** 9
-    else:
+    elif case == "alt_half":
         d["steady"].update(alt_radius_m=0.058, alt_width_m=0.0)
+    elif case == "eta_outside_bounds":       # the thesis' grouser eta, bounds left default
+        d["contact"]["eta"] = 1.15
+    else:
+        d["wheel"].update(radius_m=62.5, width_m=60.0)
     preset = tmp_path / "preset.yaml"
     preset.write_text(yaml.safe_dump(d))
     rc, _, err = _main(capsys, TRIALS, "--config", preset)

@@ -333,6 +333,10 @@ def _finite(key: str, value: float) -> None:
     _require(isinstance(value, (int, float)) and math.isfinite(value), key, "must be finite", value)
 
 
+#: no wheel of a testbed or a rover is larger: a bigger figure is a unit slip
+MAX_WHEEL_SIZE_M = 5.0
+
+
 def validate(cfg: TestbedConfig) -> None:
     """Reject physically impossible configurations, naming the offending key."""
     w, s, c, d, g, r, sn = cfg.wheel, cfg.soil, cfg.contact, cfg.dynamic, cfg.rig, cfg.run, cfg.sensor
@@ -344,6 +348,9 @@ def validate(cfg: TestbedConfig) -> None:
                 _finite(f"{sec_name}.{f.name}", v)
     _require(w.radius_m > 0, "wheel.radius_m", "must be > 0", w.radius_m)
     _require(w.width_m > 0, "wheel.width_m", "must be > 0", w.width_m)
+    for key, v in (("radius_m", w.radius_m), ("width_m", w.width_m)):
+        _require(v <= MAX_WHEEL_SIZE_M, f"wheel.{key}",
+                 f"is over {MAX_WHEEL_SIZE_M:g} m (millimetres given as metres?)", v)
     _require(w.grouser_count >= 0, "wheel.grousers.count", "must be >= 0", w.grouser_count)
     _require(w.grouser_height_m >= 0, "wheel.grousers.height_m", "must be >= 0", w.grouser_height_m)
     _require(w.grouser_height_m < w.radius_m, "wheel.grousers.height_m", "must be < radius", w.grouser_height_m)
@@ -361,6 +368,8 @@ def validate(cfg: TestbedConfig) -> None:
     _require(c.eta > 0, "contact.eta", "must be > 0", c.eta)
     _require(c.eta * g.initial_sinkage_m < w.radius_m, "contact.eta",
              "times rig.initial_sinkage_m reaches beyond wheel.radius_m", c.eta)
+    # before the contact checks that use the slip (a slip in percent is the slip's fault)
+    _require(0.0 <= r.slip < 1.0, "run.slip", "must be in [0, 1)", r.slip)
     _require(c.b0 > 0, "contact.b0", "must be > 0", c.b0)
     _require(c.b0 + c.b1 * max(r.slip, 0.0) > 0, "contact.b1",
              "makes the peak-stress angle b0 + b1*i non-positive", c.b1)
@@ -376,7 +385,6 @@ def validate(cfg: TestbedConfig) -> None:
     _require(g.normal_load_N > 0, "rig.normal_load_N", "must be > 0", g.normal_load_N)
     _require(g.moving_mass_kg > 0, "rig.moving_mass_kg", "must be > 0", g.moving_mass_kg)
     _require(g.damping_Ns_per_m >= 0, "rig.damping_Ns_per_m", "must be >= 0", g.damping_Ns_per_m)
-    _require(0.0 <= r.slip < 1.0, "run.slip", "must be in [0, 1)", r.slip)
     _require(r.wheel_speed_rad_s > 0, "run.wheel_speed_rad_s", "must be > 0", r.wheel_speed_rad_s)
     _require(r.sample_rate_Hz > 0, "run.sample_rate_Hz", "must be > 0", r.sample_rate_Hz)
     _require(r.duration_s > 0, "run.duration_s", "must be > 0", r.duration_s)

@@ -131,6 +131,12 @@ def load_preset(path: str | Path) -> SteadyPreset:
     _check_settings(p, s)
     _check_model_sections(p, doc)
     cfg = config_from_dict({k: v for k, v in doc.items() if k != "steady"}, name=p.stem)
+    for key, v, (lo, hi) in (("contact.eta", cfg.contact.eta, s.eta_bounds),
+                             ("soil.phi_deg", cfg.soil.phi_deg, s.phi_bounds_deg)):
+        if not lo <= v <= hi:            # the prior's centre outside the fit's own bounds
+            name = "eta_bounds" if key == "contact.eta" else "phi_bounds_deg"
+            raise ConfigError(f"{p}: {key} {v:g} is outside steady.{name} [{lo:g}, {hi:g}] "
+                              "(the prior's centre must be inside the fit's bounds)")
     return SteadyPreset(cfg, s, str(p))
 
 
