@@ -238,3 +238,11 @@ def test_trials_without_repeats_give_a_result_and_say_so(tmp_path, capsys):
     assert "no slip level has repeats" in err and "repeat scatter n/a" in err
     assert js["heldout_rms"]["before"]["sinkage_m"] > 0
     assert "NOT MET" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_forces_in_millinewtons_with_the_pressing_tests_name_both_loads(tmp_path, capsys):
+    """The CMU preset takes k'phi's prior width from the pressed wheel at the trials' load;
+    in mN that load is out of the pressing tests' reach.  Before, the line did not say
+    which loads, so a unit slip looked like missing tests."""
+    rc, _, err = _main(capsys, _scaled_forces(tmp_path, 1e3), "--config", PRESET, "--quiet")
+    _one_line_error(rc, err, "the trials' 2.449e+04 N; the pressed wheel reaches")

@@ -96,8 +96,12 @@ def make_prior(preset: st.SteadyPreset, pressing: dict | None, wheel=None) -> st
     if s.kphi_prior_sd_from_pressing:
         sd = (pressing or {}).get("kphi_sd_rel_from_repeats")
         if sd is None or not math.isfinite(sd):
+            top = max((float(np.max(f)) for _, f in pressing["data"].wheel), default=math.nan) \
+                if pressing else math.nan
             raise st.SteadyInputError("steady.kphi_prior_sd_from_pressing needs pressed-wheel "
-                                      "tests (at least two reaching the load)")
+                                      "tests (at least two reaching the load: the trials' "
+                                      f"{(pressing or {}).get('load_N', math.nan):.4g} N; the "
+                                      f"pressed wheel reaches {top:.4g} N)")
         s = replace(s, kphi_prior_sd_rel=float(sd))
     return st.Prior(soil, preset.cfg.contact, s)
 
