@@ -23,7 +23,7 @@ from cli_inproc import run_cli
 from terra_ros.core import bagio
 from terra_ros.core.config import ConfigError, config_from_contract_yaml, contract_config_dict, load_config
 from terra_ros.core.estimator import EstimatorParams, OnlineEstimator, Sample
-from terra_ros.core.testbed import SimulationError, VirtualTestbed, simulate
+from terra_ros.core.testbed import VirtualTestbed, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 SMOOTH = REPO / "config" / "smooth_wheel.yaml"
@@ -110,12 +110,15 @@ def test_usable_filter_orders_still_filter(tmp_path):
     assert np.all(np.isfinite(blk.normal_force_N))
 
 
-def test_no_static_sinkage_is_a_simulation_error(tmp_path):
-    """A huge wheel made brentq raise RuntimeError (a traceback from `sim`)."""
+def test_huge_wheel_is_refused_before_the_static_sinkage(tmp_path):
+    """A huge wheel made brentq raise RuntimeError (a traceback from `sim`).  Since session 7
+    such a wheel (over 5 m: a unit slip) is refused by the configuration check, in the
+    reader and in the testbed alike, before any root search."""
     p = preset_with(tmp_path, "wheel", "radius_m", 1e30)
-    with pytest.raises(SimulationError):
-        VirtualTestbed(load_config(p))
-    assert_one_line_error(cli("sim", "--config", p, "--duration", 1), "static sinkage")
+    cfg = load_config(SMOOTH)
+    with pytest.raises(ConfigError, match="wheel.radius_m is over 5 m"):
+        VirtualTestbed(replace(cfg, wheel=replace(cfg.wheel, radius_m=1e30)))
+    assert_one_line_error(cli("sim", "--config", p, "--duration", 1), "wheel.radius_m is over 5 m")
 
 
 # -- /testbed/config inside a bag ---------------------------------------------------------------
