@@ -294,13 +294,13 @@ def read_csv_table(p: Path) -> tuple[list, list, list]:
         raise SteadyInputError(f"{p}: line {numbered[0][0]}: column {dup[0]!r} appears "
                                f"{header.count(dup[0])} times in the header")
     rows, lines = [], []
-    for (line, _), fields in zip(numbered[1:], parsed[1:]):
-        if not any(f.strip() for f in fields):
+    for (line, _), cells in zip(numbered[1:], parsed[1:]):
+        if not any(c.strip() for c in cells):
             continue
-        if len(fields) != len(header):
-            raise SteadyInputError(f"{p}: line {line}: {len(fields)} fields, the header has "
+        if len(cells) != len(header):
+            raise SteadyInputError(f"{p}: line {line}: {len(cells)} fields, the header has "
                                    f"{len(header)}")
-        rows.append(fields)
+        rows.append(cells)
         lines.append(line)
     return header, rows, lines
 
