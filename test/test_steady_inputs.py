@@ -159,7 +159,7 @@ def _preset_doc():
     ("zero_floor", "steady.force_floor_N must be > 0"),
     ("grid_too_large", "steady.grid_points must be <= 5000"),
     ("alt_half", "steady.alt_radius_m and steady.alt_width_m"),
-    ("eta_outside_bounds", "contact.eta 1.15 is outside steady.eta_bounds [0.3, 1]"),
+    ("grousers_misspelt", "wheel.grouser: unknown key (did you mean grousers?"),
     ("wheel_in_mm", "wheel.radius_m is over 5 m (millimetres given as metres?)"),
 ])
 def test_preset_with_holes_or_impossible_values_is_one_line(tmp_path, capsys, case, expect):
@@ -185,14 +185,38 @@ def test_preset_with_holes_or_impossible_values_is_one_line(tmp_path, capsys, ca
         d["steady"]["grid_points"] = 10 ** 9
     elif case == "alt_half":
         d["steady"].update(alt_radius_m=0.058, alt_width_m=0.0)
-    elif case == "eta_outside_bounds":       # the thesis' grouser eta, bounds left default
-        d["contact"]["eta"] = 1.15
+    elif case == "grousers_misspelt":        # would have run a smooth wheel without a word
+        d["wheel"]["grouser"] = {"count": 24, "height_m": 0.005}
     else:
         d["wheel"].update(radius_m=62.5, width_m=60.0)
     preset = tmp_path / "preset.yaml"
     preset.write_text(yaml.safe_dump(d))
     rc, _, err = _main(capsys, TRIALS, "--config", preset)
     _one_line_error(rc, err, expect)
+
+
+def test_prior_outside_the_bounds_and_foreign_keys_are_said_not_refused(tmp_path):
+    """A preset copied from the thesis' grouser presets (eta 1.15, above the default
+    eta_bounds' 1.0) and carrying a key of its author's (wheel.mass_kg): the fit's prior is
+    centred at the bound and the foreign key ignored, each said in the preset's notes (the
+    loop prints them and puts them in the JSON's ``notes``).  A near miss of a key the model
+    reads stays an error (above)."""
+    d = _preset_doc()
+    d["contact"]["eta"] = 1.15
+    d["soil"]["phi_deg"] = 60.0
+    d["wheel"]["mass_kg"] = 3.2
+    preset = tmp_path / "preset.yaml"
+    preset.write_text(yaml.safe_dump(d))
+    pre = st.load_preset(preset)
+    ref = st.load_preset(PRESET)
+    assert pre.cfg.contact.eta == ref.settings.eta_bounds[1]
+    assert pre.cfg.soil.phi_deg == ref.settings.phi_bounds_deg[1]
+    assert pre.cfg.wheel == ref.cfg.wheel
+    text = " | ".join(pre.notes)
+    assert "contact.eta 1.15 is outside steady.eta_bounds [0.3, 1]: the prior is centred at 1" in text
+    assert "soil.phi_deg 60 is outside steady.phi_bounds_deg" in text
+    assert "wheel.mass_kg: not a key the steady model reads, ignored" in text
+    assert ref.notes == ()
 
 
 def test_contract_soil_prior_name_is_accepted_in_a_preset(tmp_path):

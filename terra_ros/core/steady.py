@@ -19,6 +19,7 @@ no-physics baseline that interpolates the measured means between slip levels.
 from __future__ import annotations
 
 import csv
+import difflib
 import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -84,6 +85,7 @@ class SteadyPreset:
     cfg: TestbedConfig
     settings: SteadySettings
     path: str = ""
+    notes: tuple = ()                      # what load_preset changed or ignored, said by the loop
 
 
 def load_preset(path: str | Path) -> SteadyPreset:
@@ -129,15 +131,21 @@ def load_preset(path: str | Path) -> SteadyPreset:
     if s.grid_points < 20 or s.nodes < 4:
         raise ConfigError(f"{p}: steady.grid_points >= 20 and steady.nodes >= 4 needed")
     _check_settings(p, s)
-    _check_model_sections(p, doc)
+    notes = _check_model_sections(p, doc)
     cfg = config_from_dict({k: v for k, v in doc.items() if k != "steady"}, name=p.stem)
-    for key, v, (lo, hi) in (("contact.eta", cfg.contact.eta, s.eta_bounds),
-                             ("soil.phi_deg", cfg.soil.phi_deg, s.phi_bounds_deg)):
-        if not lo <= v <= hi:            # the prior's centre outside the fit's own bounds
-            name = "eta_bounds" if key == "contact.eta" else "phi_bounds_deg"
-            raise ConfigError(f"{p}: {key} {v:g} is outside steady.{name} [{lo:g}, {hi:g}] "
-                              "(the prior's centre must be inside the fit's bounds)")
-    return SteadyPreset(cfg, s, str(p))
+    # the prior's centre outside the fit's own bounds (e.g. a grouser preset's eta 1.15 with
+    # the default eta_bounds): the fit starts at the bound; said, not refused
+    eta = min(max(cfg.contact.eta, s.eta_bounds[0]), s.eta_bounds[1])
+    phi = min(max(cfg.soil.phi_deg, s.phi_bounds_deg[0]), s.phi_bounds_deg[1])
+    for key, v, c, name, (lo, hi) in (("contact.eta", cfg.contact.eta, eta, "eta_bounds", s.eta_bounds),
+                                      ("soil.phi_deg", cfg.soil.phi_deg, phi, "phi_bounds_deg",
+                                       s.phi_bounds_deg)):
+        if c != v:
+            notes.append(f"{key} {v:g} is outside steady.{name} [{lo:g}, {hi:g}]: the prior is "
+                         f"centred at {c:g} (widen steady.{name} to keep {v:g})")
+    if eta != cfg.contact.eta or phi != cfg.soil.phi_deg:
+        cfg = replace(cfg, contact=replace(cfg.contact, eta=eta), soil=replace(cfg.soil, phi_deg=phi))
+    return SteadyPreset(cfg, s, str(p), tuple(notes))
 
 
 #: keys a steady preset must state: the geometry and the soil prior the fit is centred on (a
@@ -146,8 +154,9 @@ _PRESET_REQUIRED = {"wheel": ("radius_m", "width_m"),
                     "soil": ("phi_deg", "K_m", "kphi_prime", "n", "gamma_N_per_m3")}
 
 
-def _check_model_sections(p: Path, doc: Mapping) -> None:
-    """Required keys present; no unknown key in the sections the steady model reads."""
+def _check_model_sections(p: Path, doc: Mapping) -> list[str]:
+    """Required keys present; a near miss of a known key in the sections the steady model
+    reads is an error; other unknown keys are ignored and returned as notes."""
     from .config import DynamicParams
     soil_key = "soil" if "soil" in doc or "soil_prior" not in doc else "soil_prior"
     for sec, keys in _PRESET_REQUIRED.items():
@@ -163,13 +172,23 @@ def _check_model_sections(p: Path, doc: Mapping) -> None:
              soil_key: {f.name for f in fields(SoilParams)},
              "contact": {f.name for f in fields(ContactParams)},
              "dynamic": {f.name for f in fields(DynamicParams)}}
+    notes = []
     for sec, names in known.items():
         d = doc.get(sec)
-        if isinstance(d, Mapping):
-            bad = [k for k in d if k not in names]
-            if bad:
-                raise ConfigError(f"{p}: {sec}.{bad[0]}: unknown key (known: "
+        if not isinstance(d, Mapping):
+            continue
+        for k in (k for k in d if k not in names):
+            # a near miss of a key the model reads is a typo whose value would be lost: refused;
+            # any other key is somebody else's (readers ignore unknown keys): said and ignored
+            near = [n for n in names if min(len(n), len(str(k))) >= 3
+                    and (n.startswith(str(k)) or str(k).startswith(n))]
+            near += difflib.get_close_matches(str(k), sorted(names), n=1, cutoff=0.75)
+            if near or str(k).lower() in {n.lower() for n in names}:
+                hint = near[0] if near else next(n for n in names if n.lower() == str(k).lower())
+                raise ConfigError(f"{p}: {sec}.{k}: unknown key (did you mean {hint}? known: "
                                   f"{', '.join(sorted(names))})")
+            notes.append(f"{sec}.{k}: not a key the steady model reads, ignored")
+    return notes
 
 
 def _check_settings(p: Path, s: SteadySettings) -> None:

@@ -254,6 +254,8 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
              f"({', '.join(f'{v} {k}' for k, v in domain.reasons.items()) or 'none'}); "
              f"{len(trials.level_slip)} slip levels")
     _check_buoyancy(trials_csv, trials, cfg)
+    for note in preset.notes:
+        progress(f"preset: {note}")
     if cfg.wheel.has_grousers:
         progress(grouser_note(cfg.wheel))
     if len(trials.level_slip) < 3:
@@ -385,7 +387,8 @@ def summary(res: LoopResult) -> dict:
     chosen = [_name(c) for c in res.heldout_after.chosen]
     out = {
         "data": res.data, "config": res.config,
-        "notes": [grouser_note(res.preset.cfg.wheel)] if res.preset.cfg.wheel.has_grousers else [],
+        "notes": [f"preset: {n}" for n in res.preset.notes]
+                 + ([grouser_note(res.preset.cfg.wheel)] if res.preset.cfg.wheel.has_grousers else []),
         "domain": {"used": res.domain.used, "out_of_domain": res.domain.out_of_domain,
                    "reasons": res.domain.reasons,
                    "slip_levels": [{"slip": a, "trials": b} for a, b in res.domain.levels]},
