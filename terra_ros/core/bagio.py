@@ -26,6 +26,7 @@ file, missing topic, wrong type, missing or malformed /testbed/config) raises
 """
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import struct
@@ -582,6 +583,16 @@ def _write_messages(writer, conns, c_samp, ns, payload, sizes, samples,
             write(conn, stamp, mv[k * L:(k + 1) * L])
 
 
+@functools.lru_cache(maxsize=None)
+def _zstd():
+    """The zstd module, found once (not on every chunk: a failed import searches sys.path)."""
+    try:
+        from compression import zstd          # Python >= 3.14
+    except ImportError:
+        from backports import zstd            # rosbags' own dependency
+    return zstd
+
+
 def _chunk(b, body: int):
     """(uncompressed size, crc, decompressed records) of the MCAP Chunk record at ``body``.
 
@@ -593,11 +604,7 @@ def _chunk(b, body: int):
     (rsize,) = struct.unpack_from("<Q", b, body + 32 + clen)
     rec = b[body + 40 + clen:body + 40 + clen + rsize]
     if comp == "zstd":
-        try:
-            from compression import zstd          # Python >= 3.14
-        except ImportError:
-            from backports import zstd            # rosbags' own dependency
-        return usize, crc, zstd.decompress(rec)
+        return usize, crc, _zstd().decompress(rec)
     if comp == "lz4":
         import lz4.frame
         return usize, crc, lz4.frame.decompress(rec)
@@ -1454,6 +1461,11 @@ def _byte_rows(a: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(a, width)[starts]
 
 
+#: top-level MCAP records the stream reads: schema, channel, message, chunk (0x0F, DataEnd,
+#: ends the data section; every other op carries nothing the samples come from)
+_MCAP_CONTENT_OPS = frozenset((0x03, 0x04, 0x05, 0x06))
+
+
 class NotStreamable(Exception):
     """The bag is not one the streaming reader handles exactly as :func:`read_bag` does
     (not a plain single-file MCAP, stamps that need pairing, sorting or resampling, a
@@ -1594,6 +1606,13 @@ class BagStream:
             (ln,) = u64(head, 1)
             if pos + 9 + ln > size - 8:
                 raise NotStreamable("record beyond the end of the file (truncated)")
+            if op == 0x0F:
+                return
+            if op not in _MCAP_CONTENT_OPS:
+                # message indexes (one per channel after every chunk), chunk indexes,
+                # statistics...: nothing the samples come from; skipped unread
+                pos += 9 + ln
+                continue
             body = f.read(ln)
             out = {t: [] for t in self._wanted}
             if op == 0x06:
@@ -1601,8 +1620,6 @@ class BagStream:
                 if recs is None or len(recs) != usize or (crc and crc32(recs) != crc):
                     raise NotStreamable("chunk unreadable or its CRC does not match")
                 inner(recs, 0, len(recs))
-            elif op == 0x0F:
-                return
             else:
                 inner(head + body, 0, 9 + ln)
             if any(out.values()):

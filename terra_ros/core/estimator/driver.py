@@ -94,6 +94,23 @@ class _SigmaPoints(MerweScaledSigmaPoints):
         return pts
 
 
+def _unscented_transform(sigmas, Wm, Wc, noise_cov=None, mean_fn=None, residual_fn=None):
+    """filterpy's ``unscented_transform`` for a plain state (no ``mean_fn``, the residual a
+    subtraction), handed to ``predict``/``update`` through their ``UT`` argument: the same
+    products and sums, with ``Wc[:, None] * y`` for filterpy's ``np.dot(np.diag(Wc), y)``
+    (a diagonal matrix product, element for element the same numbers) and no
+    (2n+1) x (2n+1) diagonal matrix built on every call."""
+    if mean_fn is not None or residual_fn not in (None, np.subtract):
+        from filterpy.kalman import unscented_transform
+        return unscented_transform(sigmas, Wm, Wc, noise_cov, mean_fn, residual_fn)
+    x = np.dot(Wm, sigmas)
+    y = sigmas - x[np.newaxis, :]
+    P = np.dot(y.T, Wc[:, None] * y)
+    if noise_cov is not None:
+        P += noise_cov
+    return x, P
+
+
 class _UKF(UnscentedKalmanFilter):
     """filterpy's UKF; only its cross-covariance is one matrix product instead of a loop
     over the sigma points (the same sum)."""
@@ -275,6 +292,8 @@ class OnlineEstimator:
         self._zmax = 0.999 * cfg.wheel.radius_m / max(cfg.contact.eta, 1.0)
         self._t0_block = 0.0
         self._noise = dict(zip(FORCE_CHANNELS, self._noise_std(cfg, self.params, rate)))
+        self._noise_of: dict[tuple, tuple] = {}    # channels -> (std, variance, diag(variance))
+        self._q_key = None
         self._dt_nominal = self.block_n / fs
         if self.measured is not None:
             self.model = MeasurementModel(self._mcfg, self.params, self.layout, self._proc,
@@ -733,13 +752,25 @@ class OnlineEstimator:
         self._acc_n = 0
 
     # -- filter step ----------------------------------------------------------------------------
+    def _noise_arrays(self, chans: tuple) -> tuple:
+        """(1-sigma noise, its square, the diagonal matrix of it) of the channels ``chans``
+        per update, built once per configuration (read-only: shared by the measurements)."""
+        got = self._noise_of.get(chans)
+        if got is None:
+            std = np.array([self._noise[c] for c in chans])
+            var = std ** 2
+            got = self._noise_of[chans] = (std, var, np.diag(var))
+            for a in got:
+                a.flags.writeable = False
+        return got
+
     def _measurement(self, t, z, dp, fz, tq, ang, ww, v, X, slip) -> Measurement:
         vals = {"drawbar_pull_N": dp, "normal_force_N": fz, "torque_Nm": tq}
         chans = self.force_channels
         r = self._cfg.wheel.radius_m
         return Measurement(
             t_s=t, channels=chans, values=np.array([vals[c] for c in chans]),
-            noise_std=np.array([self._noise[c] for c in chans]),
+            noise_std=self._noise_arrays(chans)[0],
             z=z if self.sinkage_measured else math.nan, slip=slip,
             raw_slip=(ww * r - v) / (ww * r), s=ang if self.grouser else X,
             rate=ww if self.grouser else v, angle=ang, wheel_speed=ww,
@@ -782,27 +813,29 @@ class OnlineEstimator:
                 # filterpy's predict with fx: the sigma points it will draw are evaluated in
                 # one batch first (the same deterministic points), then handed out in order
                 rows = iter(self.model.fx(self.points.sigma_points(ukf.x, ukf.P), ds))
-                ukf.predict(dt=dt, fx=lambda s, dt: next(rows))
+                ukf.predict(dt=dt, fx=lambda s, dt: next(rows), UT=_unscented_transform)
             else:
                 ukf.sigmas_f = self.points.sigma_points(ukf.x, ukf.P)
             H = hx(ukf.sigmas_f, m)
             zp = ukf.Wm @ H
             d = H - zp
-            R = np.diag(m.noise_std ** 2) * self._r_scale
+            _, var, R1 = self._noise_arrays(m.channels)
+            R = R1 * self._r_scale
             S = (d * ukf.Wc[:, None]).T @ d + R
             y = m.values - zp
             nis = float(y @ np.linalg.solve(S, y))
-            spread = np.sqrt(np.diag(S - R) + m.noise_std ** 2)     # declared noise, no inflation
+            spread = np.sqrt((S - R).diagonal() + var)     # declared noise, no inflation
             gated = nis > p.nis_gate
             if gated:            # a transient the model does not describe: down-weighted
                 R = R * (nis / p.nis_gate)
             it = iter(H)
-            x_pre, P_pre = ukf.x.copy(), ukf.P.copy()
-            ukf.update(m.values, R=R, hx=lambda s: next(it))
+            if self._consider:
+                x_pre, P_pre = ukf.x.copy(), ukf.P.copy()
+            ukf.update(m.values, R=R, hx=lambda s: next(it), UT=_unscented_transform)
             if self._consider:
                 consider_update(ukf, x_pre, P_pre, self._consider)
             self._gated += gated
-            if not (np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))):
+            if not (np.isfinite(ukf.x).all() and np.isfinite(ukf.P).all()):
                 raise np.linalg.LinAlgError("non-finite state or covariance")
             if max(ukf.x[I_KPHI], ukf.x[I_K]) > 700.0:
                 raise np.linalg.LinAlgError("ln k'phi or ln K diverged")
@@ -874,6 +907,15 @@ class OnlineEstimator:
         self._faded += 1
 
     def _Q(self, dt: float, t: float) -> np.ndarray:
+        """Process noise over ``dt``: the diagonal of :meth:`_q_rates` times dt."""
+        hold = bool(self.layout.offsets is not None and t < self._hold_offsets_until)
+        key = (self._A_scale, self._k_prior, getattr(self, "_z_scale", None), hold)
+        if key != self._q_key:
+            self._q_rates_now = np.array(self._q_rates(t))
+            self._q_key = key
+        return np.diag(self._q_rates_now * dt)
+
+    def _q_rates(self, t: float) -> list:
         p = self.params
         qa = p.q_amplitude_rel * self._A_scale
         q = [p.q_kphi_rel ** 2, p.q_phi_deg ** 2, p.q_K_rel ** 2, qa ** 2, qa ** 2,
@@ -886,7 +928,7 @@ class OnlineEstimator:
             q.append(p.q_eta ** 2)
         if lay.i_z is not None:
             q.append((p.q_sinkage_rel * self._z_scale) ** 2)
-        return np.diag(q) * dt
+        return q
 
     def _bias_scale(self) -> np.ndarray:
         """Prior std of the model-error offset states (DP, Fz, T): bias_rel * (W, W, W r)."""

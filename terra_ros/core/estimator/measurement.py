@@ -133,6 +133,7 @@ class Processing:
             self.b_df = [float(v) for v in b]     # direct-form coefficients (a[0] == 1)
             self.a_df = [float(v) for v in a]
             self.zi_unit = [float(v) for v in signal.lfilter_zi(b, a)]
+            self._ba = np.stack([self.b, self.a], axis=1)[:, :, None]   # (order + 1, 2, 1)
 
     def response(self, omega):
         """H(omega) of filter then block mean (mean stamped at the block centre)."""
@@ -153,6 +154,38 @@ class Processing:
             num = num * zinv + bk
             den = den * zinv + ak
         return box * num / den
+
+    def ripple(self, omega, p1, p2):
+        """Im(H(omega) (p2 + i p1)): the ripple A sin(theta) with (p1, p2) = A (sin theta,
+        cos theta) after the processing, for a 1-D ``omega``.  The numbers of
+        ``(self.response(omega) * (p2 + 1j * p1)).imag`` in fewer NumPy calls (h(x) calls
+        this once per filter update on 2n + 1 values: the cost is the calls): the boxcar's
+        zero guard only when a value needs it, Horner's first step (0 z^-1 + b_0 = b_0)
+        skipped, and without a declared filter the imaginary part of the real boxcar gain
+        times p2 + i p1 taken as H p1."""
+        n = self.block_n
+        x = omega / self.fs
+        if n > 1:
+            sx = np.sin(0.5 * x)
+            if np.abs(sx).min() < 1e-12:
+                return (self.response(omega) * (p2 + 1j * p1)).imag
+            box = np.sin(0.5 * n * x) / (n * sx)
+        else:
+            box = 1.0
+        if not self.filtered:
+            return box * p1
+        zinv = np.exp(-1j * x)
+        ba = self._ba                      # numerator and denominator as two rows
+        nd = ba[0] * zinv + ba[1]
+        for c in ba[2:]:
+            nd = nd * zinv + c
+        return (box * nd[0] / nd[1] * (p2 + 1j * p1)).imag
+
+
+def _clip(a, lo: float, hi: float):
+    """``np.clip(a, lo, hi)`` for finite bounds: the same values (max, then min) without
+    np.clip's Python-level wrapper."""
+    return np.minimum(np.maximum(a, lo), hi)
 
 
 class RigSinkage:
@@ -254,13 +287,14 @@ class MeasurementModel:
         # the ripple's gains G at the state mean (the soil from the mean forces only), or
         # per sigma point (the ripple's split across the channels informs z, eta, phi, K)
         self.gains_at_mean = params.ripple_gains_at_mean if gains_at_mean is None else gains_at_mean
+        self._rows_of: dict[tuple, list[int]] = {}
 
     # -- state -> physical quantities ---------------------------------------------------
     def eta_of(self, sig):
         i = self.layout.i_eta
         if i is None:
             return np.full(len(sig), self.cfg.contact.eta)
-        return np.clip(sig[:, i], *ETA_RANGE)
+        return _clip(sig[:, i], *ETA_RANGE)
 
     def sinkage_of(self, sig, m: Measurement):
         """z per sigma point: measured, exp(ln z), or the rig-driven z0 + zeta."""
@@ -268,8 +302,8 @@ class MeasurementModel:
         if i is None:
             return np.full(len(sig), m.z)
         if self.layout.z_linear:
-            return np.clip(sig[:, i] + m.z_rig, 1e-5, self._zmax)
-        return np.exp(np.clip(sig[:, i], math.log(1e-5), math.log(self._zmax)))
+            return _clip(sig[:, i] + m.z_rig, 1e-5, self._zmax)
+        return np.exp(_clip(sig[:, i], math.log(1e-5), math.log(self._zmax)))
 
     # -- process model ---------------------------------------------------------------------
     @staticmethod
@@ -285,34 +319,52 @@ class MeasurementModel:
 
     # -- measurement model -------------------------------------------------------------------
     def hx(self, sig, m: Measurement, all_channels: bool = False):
-        """Predicted block means of the channels present in ``m`` (rows: sigma points)."""
+        """Predicted block means of the channels present in ``m`` (rows: sigma points).
+
+        Called once per filter update on all sigma points: written for few NumPy calls (the
+        cost of the small arrays here is the calls); the arithmetic is that of the
+        straightforward form (``column_stack`` of the three channels, offsets added, rows
+        taken), value for value."""
         kphi = np.exp(sig[:, I_KPHI])
-        tanphi = np.tan(np.radians(np.clip(sig[:, I_PHI], 1.0, 60.0)))
-        K = np.exp(np.clip(sig[:, I_K], -12.0, 2.0))
+        tanphi = np.tan(np.radians(_clip(sig[:, I_PHI], 1.0, 60.0)))
+        K = np.exp(_clip(sig[:, I_K], -12.0, 2.0))
         eta = self.eta_of(sig)
-        z = self.sinkage_of(sig, m)
-        z = np.minimum(z, self._zmax / np.maximum(eta, 1.0))        # eta z inside the wheel
+        # eta z inside the wheel; a measured sinkage is one number for every sigma point
+        z = m.z if self.layout.i_z is None else self.sinkage_of(sig, m)
+        z = np.minimum(z, self._zmax / np.maximum(eta, 1.0))
         f0x, f0z, t0, gx, gz, gt = soil_forces(z, m.slip, self.cfg, kphi, tanphi, K, eta,
                                                self.params.quadrature_nodes)
         if self.gains_at_mean:
             # the ripple's gains G at the state mean (row 0 = filterpy's mean sigma point):
             # the oscillation informs A, omega and Phi, the soil comes from the mean forces
-            gx = np.full_like(gx, gx[0]); gz = np.full_like(gz, gz[0]); gt = np.full_like(gt, gt[0])
-        c = sig[:, I_P2] + 1j * sig[:, I_P1]           # A e^{i theta}
+            gx, gz, gt = gx[0], gz[0], gt[0]
         mm, alpha = self.shape
         if len(mm) == 1:
-            dpf = (self.proc.response(sig[:, I_WN] * m.rate) * c).imag
+            dpf = self.proc.ripple(sig[:, I_WN] * m.rate, sig[:, I_P1], sig[:, I_P2])
         else:
             # dp = A a(angle) sin(theta), a = sum_m alpha_m e^{i m n_g angle}: each term at
             # its own frequency (m n_g + k) omega_w through the processing response
+            c = sig[:, I_P2] + 1j * sig[:, I_P1]           # A e^{i theta}
             ng = self.cfg.wheel.grouser_count
             H = self.proc.response((mm[None, :] * ng + sig[:, I_WN][:, None]) * m.rate)
             rot = alpha * np.exp(1j * mm * ng * m.angle)
             dpf = (c * (H @ rot)).imag
-        out = np.column_stack([f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt])
-        if self.layout.offsets is not None:
-            out += sig[:, self.layout.offsets]
-        return out if all_channels else out[:, m.rows]
+        forces = (f0x + dpf * gx, f0z + dpf * gz, t0 + dpf * gt)
+        rows = range(3) if all_channels else self._rows(m.channels)
+        # the memory order of column_stack(...)[:, rows] (Fortran) and of column_stack (C):
+        # the matrix products on it then sum in the same order
+        out = np.empty((len(sig), len(rows)), order="C" if all_channels else "F")
+        off = self.layout.offsets
+        for j, r in enumerate(rows):
+            out[:, j] = forces[r] if off is None else forces[r] + sig[:, off.start + r]
+        return out
+
+    def _rows(self, channels) -> list[int]:
+        """Measurement.rows, kept per channel tuple."""
+        rows = self._rows_of.get(channels)
+        if rows is None:
+            rows = self._rows_of[channels] = [FORCE_CHANNELS.index(c) for c in channels]
+        return rows
 
     def update_shape(self, z: float | None, slip: float, soil=None, eta: float | None = None) -> None:
         """Fourier coefficients of the grouser amplitude's modulation a(angle) = A(angle)/A.
