@@ -108,6 +108,55 @@ def test_the_compiled_record_walk_finds_the_records_the_python_walk_finds(monkey
         assert all(np.array_equal(x[f], y[f], equal_nan=True) for f in x)
 
 
+def _records_bytes(rng, lens) -> np.ndarray:
+    """MCAP-like records (opcode, uint64 LE length, random body) of the given lengths."""
+    out = bytearray()
+    for n in lens:
+        out += bytes([int(rng.integers(0, 16))]) + int(n).to_bytes(8, "little")
+        out += rng.integers(0, 256, int(n), dtype=np.uint8).tobytes()
+    return np.frombuffer(bytes(out), np.uint8)
+
+
+def test_the_numpy_record_walk_finds_the_records_the_python_walk_finds(monkeypatch):
+    """walk_records predicts repeating stretches with NumPy and checks every length: the
+    Python walk's arrays on each chunk of two bags (config messages break the repetition at
+    a fixed interval), and on made-up records: repeating, with a cycle, perturbed, random,
+    a range ending mid-record or starting off a record."""
+    from terra_ros.core import mcap_walk
+    seen = []
+    walk = mcap_walk.walk_records
+
+    def both(a, start, end, compiled=False):
+        got = walk(a, start, end, compiled=compiled)
+        ref = mcap_walk.walk_records_python(a, start, end)
+        seen.append(len(ref[0]))
+        assert all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(ref[:3], got[:3]))
+        assert ref[3] == got[3]
+        return got
+
+    monkeypatch.setattr(mcap_walk, "walk_records", both)
+    for name in BUNDLED:
+        for _ in bagio.BagStream(REPO / "bags" / name):
+            pass
+    assert max(seen) > 1000                       # chunks of thousands of records walked
+    rng = np.random.default_rng(5)
+    for trial in range(150):
+        pattern = list(rng.integers(0, 60, int(rng.integers(1, 9))))
+        every = int(rng.integers(2, 700))         # an odd record every `every` records
+        n = int(rng.integers(0, 4000))
+        lens = np.array([200 if k % every == every - 1 else pattern[k % len(pattern)]
+                         for k in range(n)], np.int64)
+        for _ in range(int(rng.integers(0, 3))):
+            if n:
+                lens[rng.integers(0, n)] = rng.integers(0, 60)
+        if trial % 5 == 0:
+            lens = rng.integers(0, 50, n)
+        a = _records_bytes(rng, lens)
+        for start, end in ((0, len(a)), (0, int(rng.integers(0, len(a) + 1))),
+                           (int(rng.integers(0, 40)), len(a))):
+            both(a, start, end, compiled=bool(trial % 3 == 0))
+
+
 def test_byte_rows_are_the_gathered_bytes():
     """BagStream takes a topic's messages as rows of a sliding-window view: the bytes of
     the index gather it replaced, for any starts (regular, irregular, none)."""

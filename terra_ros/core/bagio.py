@@ -1524,7 +1524,8 @@ class BagStream:
         self._types, self._counts, self._wanted = types, counts, wanted
         self.expected_samples = counts[WRENCH]
         self._file = p / files[0]
-        #: long bags (> 32 MB, ~4 min at 1 kHz): the record walk compiled (mcap_walk)
+        #: long bags (> 32 MB, ~4 min at 1 kHz): a stretch of records the NumPy walk cannot
+        #: predict is walked by the compiled loop (mcap_walk; numba loaded only then)
         self.compiled_walk = self._file.stat().st_size > 32 * 2**20
         self.config: TestbedConfig | None = None
         self.config_yaml: str | None = None
