@@ -133,18 +133,64 @@ class Processing:
             self.b_df = [float(v) for v in b]     # direct-form coefficients (a[0] == 1)
             self.a_df = [float(v) for v in a]
             self.zi_unit = [float(v) for v in signal.lfilter_zi(b, a)]
-            self._ba = np.stack([self.b, self.a], axis=1)[:, :, None]   # (order + 1, 2, 1)
+            self._ba = np.stack([self.b, self.a], axis=1)     # (order + 1, 2): num, den
 
     def response(self, omega):
         """H(omega) of filter then block mean (mean stamped at the block centre)."""
         x = np.asarray(omega, float) / self.fs        # rad per sample
+        box = self._box(x)
+        if box is None:
+            return self._response_guarded(x)
+        if not self.filtered:
+            return np.broadcast_to(box, x.shape).astype(complex)
+        num, den = self._filter_terms(x)
+        return box * num / den
+
+    def ripple(self, omega, p1, p2):
+        """Im(H(omega) (p2 + i p1)): the ripple A sin(theta) with (p1, p2) = A (sin theta,
+        cos theta) after the processing, for a 1-D ``omega``: the numbers of
+        ``(self.response(omega) * (p2 + 1j * p1)).imag``; without a declared filter the
+        imaginary part of the real boxcar gain times p2 + i p1, taken as H p1."""
+        x = omega / self.fs
+        box = self._box(x)
+        if box is None:
+            return (self._response_guarded(x) * (p2 + 1j * p1)).imag
+        if not self.filtered:
+            return box * p1
+        num, den = self._filter_terms(x)
+        return (box * num / den * (p2 + 1j * p1)).imag
+
+    # h(x) evaluates these once per filter update on 2n + 1 values (or 2n + 1 x harmonics):
+    # written for few NumPy calls (the cost of such small arrays is the calls), with the
+    # numbers of the plain form: sin(n x / 2) / (n sin(x / 2)) with its zero guard, and
+    # Horner's scheme for num(z^-1) / den(z^-1) from 0
+    def _box(self, x):
+        """The boxcar's gain, or None when a value needs the zero guard (then
+        :meth:`_response_guarded`)."""
         n = self.block_n
-        if n > 1:
-            sx = np.sin(0.5 * x)
-            small = np.abs(sx) < 1e-12
-            box = np.where(small, 1.0, np.sin(0.5 * n * x) / (n * np.where(small, 1.0, sx)))
-        else:
-            box = np.ones_like(x)
+        if n <= 1:
+            return 1.0
+        sx = np.sin(0.5 * x)
+        if sx.size and np.abs(sx).min() < 1e-12:
+            return None
+        return np.sin(0.5 * n * x) / (n * sx)
+
+    def _filter_terms(self, x):
+        """(num(z^-1), den(z^-1)) of the declared Butterworth at z^-1 = e^(-i x): Horner's
+        first step (0 z^-1 + b_0 = b_0) skipped, numerator and denominator as two rows."""
+        zinv = np.exp(-1j * x)
+        ba = self._ba.reshape(self._ba.shape[:2] + (1,) * zinv.ndim)
+        nd = ba[0] * zinv + ba[1]
+        for c in ba[2:]:
+            nd = nd * zinv + c
+        return nd[0], nd[1]
+
+    def _response_guarded(self, x):
+        """:meth:`response` the plain way (any value near a zero of sin(x / 2))."""
+        n = self.block_n
+        sx = np.sin(0.5 * x)
+        small = np.abs(sx) < 1e-12
+        box = np.where(small, 1.0, np.sin(0.5 * n * x) / (n * np.where(small, 1.0, sx)))
         if not self.filtered:
             return box.astype(complex)
         zinv = np.exp(-1j * x)
@@ -154,32 +200,6 @@ class Processing:
             num = num * zinv + bk
             den = den * zinv + ak
         return box * num / den
-
-    def ripple(self, omega, p1, p2):
-        """Im(H(omega) (p2 + i p1)): the ripple A sin(theta) with (p1, p2) = A (sin theta,
-        cos theta) after the processing, for a 1-D ``omega``.  The numbers of
-        ``(self.response(omega) * (p2 + 1j * p1)).imag`` in fewer NumPy calls (h(x) calls
-        this once per filter update on 2n + 1 values: the cost is the calls): the boxcar's
-        zero guard only when a value needs it, Horner's first step (0 z^-1 + b_0 = b_0)
-        skipped, and without a declared filter the imaginary part of the real boxcar gain
-        times p2 + i p1 taken as H p1."""
-        n = self.block_n
-        x = omega / self.fs
-        if n > 1:
-            sx = np.sin(0.5 * x)
-            if np.abs(sx).min() < 1e-12:
-                return (self.response(omega) * (p2 + 1j * p1)).imag
-            box = np.sin(0.5 * n * x) / (n * sx)
-        else:
-            box = 1.0
-        if not self.filtered:
-            return box * p1
-        zinv = np.exp(-1j * x)
-        ba = self._ba                      # numerator and denominator as two rows
-        nd = ba[0] * zinv + ba[1]
-        for c in ba[2:]:
-            nd = nd * zinv + c
-        return (box * nd[0] / nd[1] * (p2 + 1j * p1)).imag
 
 
 def _clip(a, lo: float, hi: float):
