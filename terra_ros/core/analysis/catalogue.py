@@ -18,32 +18,91 @@ def _ab(theta):
     return math.hypot(a, b), math.atan2(b, a)
 
 
+class GrowingRunout(fx.Effect):
+    """Runout whose eccentricity vector drifts linearly through the run:
+    (a + a' u) sin(h angle) + (b + b' u) cos(h angle), u = (t - t_c) / span.  The rim's
+    offset need not hold still over a run (a hub working loose, soil caking on one side of
+    the rim); a line's slowly varying amplitude and phase, to first order."""
+
+    name = "wheel_runout"
+    kind = "periodic"
+
+    def __init__(self, a_m, b_m, da_m, db_m, harmonic: int, wheel_speed_rad_s: float,
+                 t_centre_s: float, span_s: float):
+        self.a, self.b, self.da, self.db = float(a_m), float(b_m), float(da_m), float(db_m)
+        self.harmonic = int(harmonic)
+        self.t_centre_s, self.span_s = float(t_centre_s), max(float(span_s), 1e-6)
+        self.frequency_rad_s = self.harmonic * float(wheel_speed_rad_s)
+
+    def sinkage_offset_m(self, t_s, x_m, wheel_angle_rad):
+        u = (np.asarray(t_s, float) - self.t_centre_s) / self.span_s
+        arg = self.harmonic * np.asarray(wheel_angle_rad, float)
+        return (self.a + self.da * u) * np.sin(arg) + (self.b + self.db * u) * np.cos(arg)
+
+    def parameters(self):
+        return {"a_m": self.a, "b_m": self.b, "da_m": self.da, "db_m": self.db,
+                "harmonic": self.harmonic}
+
+
 class RunoutFamily(Family):
     """Wheel runout/eccentricity (h = 1) or ovality (h = 2): e sin(h angle + phase) added to
-    the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase)."""
+    the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase).
+
+    Screened with a constant offset; the one kept is refitted with the offset vector free to
+    drift linearly over the run as well (:meth:`refit_family`, :class:`GrowingRunout`) and
+    charged 4 parameters.  A constant offset fitted to a drifting one leaves a line at
+    h omega_w whose amplitude grows into the held-out part; a density realisation
+    re-estimated there buys that line back (issue 12: 32x10 runout bags)."""
 
     kind = "periodic"
-    labels = ("a_m", "b_m")
+    #: (a, b) and their drifts over the run (the drifts fitted in the refit)
+    scored_params = 4
 
-    def __init__(self, harmonic: int, wheel_speed: float, evidence: str = ""):
+    def __init__(self, harmonic: int, wheel_speed: float, evidence: str = "",
+                 drift_window_s=None):
+        self.drifting = drift_window_s is not None
+        self.labels = ("a_m", "b_m") + (("da_m", "db_m") if self.drifting else ())
         super().__init__()
         self.harmonic = harmonic
         self.wheel_speed = wheel_speed
         self.name = "wheel_runout" if harmonic == 1 else f"wheel_runout_h{harmonic}"
-        self.step = np.array([1e-5, 1e-5])
+        self.step = np.full(len(self.labels), 1e-5)
         self.evidence = evidence
         self.key = f"runout{harmonic}"
+        self.drift_window_s = drift_window_s
+        #: the window (start, end) [s] over which the drift is measured: the run's usable part
+        self.window_s = None
+
+    def _window(self):
+        t0, t1 = self.drift_window_s
+        return 0.5 * (t0 + t1), t1 - t0
 
     def effects(self, theta):
+        if self.drifting:
+            tc, span = self._window()
+            return [GrowingRunout(*map(float, theta[:4]), self.harmonic, self.wheel_speed, tc, span)]
         e, ph = _ab(theta)
         return [fx.WheelRunout(e, ph, self.harmonic, self.wheel_speed)] if e > 0 else []
 
+    def refit_family(self, theta):
+        """The same runout with its offset vector drifting over the run too."""
+        f = RunoutFamily(self.harmonic, self.wheel_speed, self.evidence, self.window_s)
+        f.key = self.key
+        return f, np.array([float(theta[0]), float(theta[1]), 0.0, 0.0])
+
     def describe(self, theta, data):
         e, ph = _ab(theta)
+        p = {"offset_m": e, "phase_rad": ph, "harmonic": self.harmonic}
+        if self.drifting:
+            tc, span = self._window()
+            e0, ph0 = _ab(np.asarray(theta[:2]) - 0.5 * np.asarray(theta[2:4]))
+            e1, ph1 = _ab(np.asarray(theta[:2]) + 0.5 * np.asarray(theta[2:4]))
+            p.update({"offset_at_s": tc, "offset_start_m": e0, "offset_end_m": e1,
+                      "phase_start_rad": ph0, "phase_end_rad": ph1,
+                      "drift_window_s": [tc - 0.5 * span, tc + 0.5 * span]})
         return {"name": self.name, "kind": self.kind,
                 "frequency_rad_s": self.harmonic * self.wheel_speed,
-                "parameters": {"offset_m": e, "phase_rad": ph, "harmonic": self.harmonic},
-                "evidence": self.evidence}
+                "parameters": p, "evidence": self.evidence}
 
 
 class PressureFamily(Family):
@@ -86,30 +145,70 @@ class PressureFamily(Family):
                 "parameters": p, "evidence": self.evidence}
 
 
-class TrendFamily(Family):
-    """Progressive sinkage by excavation (thesis Sec. 6.4.1, future work 1): the soil below the
-    wheel is removed at ``rate_m_s``."""
+class LevelledExcavation(fx.Effect):
+    """Excavation at ``rate_m_s`` from ``onset_s`` on, with the soil surface under the wheel
+    ``level_m`` lower than the soil model's from the start: the forces act as if the wheel
+    were rate (t - onset)+ + level shallower than the rig position (``fx.ProgressiveSinkage``
+    plus a constant)."""
 
     name = "progressive_sinkage"
     kind = "trend"
-    labels = ("rate_m_s",)
+
+    def __init__(self, rate_m_s: float, onset_s: float, level_m: float):
+        self.rate_m_s, self.onset_s, self.level_m = float(rate_m_s), float(onset_s), float(level_m)
+
+    def sinkage_offset_m(self, t_s, x_m, wheel_angle_rad):
+        t = np.asarray(t_s, float)
+        return -self.rate_m_s * np.maximum(t - self.onset_s, 0.0) - self.level_m
+
+    def parameters(self):
+        return {"rate_m_s": self.rate_m_s, "onset_s": self.onset_s, "level_m": self.level_m}
+
+
+class TrendFamily(Family):
+    """Progressive sinkage by excavation (thesis Sec. 6.4.1, future work 1): the soil below the
+    wheel is removed at ``rate_m_s`` from ``onset_s`` on, and its surface may already be
+    ``level_m`` off the soil model's at the start (:class:`LevelledExcavation`).
+
+    Why the level: with the trend pinned to zero at t = 0 only the soil constants can set the
+    sinkage level, and they set the forces too.  A later-starting (or accelerating)
+    excavation then trades its rate against the soil: the train part barely tells the rates
+    apart, the train-best one extrapolates badly, and a density realisation is left to buy
+    the held-out part back (issue 12).  The level is what the grousers had already milled
+    away (or the sinkage reference's offset), and it acts on the sinkage alone.
+
+    Excavation needs the grousers to have dug in and the slip to have built up, so it need
+    not run from the first sample: screened at a few onsets (a group; the train part picks
+    one) with rate and level, linear in both; the onset counts as a fitted parameter."""
+
+    name = "progressive_sinkage"
+    kind = "trend"
     key = "trend"
+    group = "trend"
+    labels = ("rate_m_s", "level_m")
+    #: rate, level and the onset (chosen by the screening grid)
+    scored_params = 3
     #: the soil is milled away below the wheel, so the rig keeps sinking: a kept trend must
     #: cut the sinkage's held-out RMS by the materiality fraction itself
     acts_on = "sinkage_m"
+    #: screening onsets after the settling time [s] (besides t = 0)
+    ONSETS_AFTER_SETTLE_S = (1.0, 2.0)
 
-    def __init__(self, evidence=""):
+    def __init__(self, evidence="", onset_s: float = 0.0):
         super().__init__()
-        self.step = np.array([2e-5])
+        self.onset_s = float(onset_s)
+        self.step = np.array([2e-5, 2e-5])
         self.evidence = evidence
 
     def effects(self, theta):
-        return [fx.ProgressiveSinkage(float(theta[0]))]
+        return [LevelledExcavation(float(theta[0]), self.onset_s, float(theta[1]))]
 
     def describe(self, theta, data):
+        rate = float(theta[0])
         return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
-                "parameters": {"rate_m_s": float(theta[0]),
-                               "excavated_over_run_m": float(theta[0]) * data.duration_s},
+                "parameters": {"rate_m_s": rate, "onset_s": self.onset_s,
+                               "level_m": float(theta[1]),
+                               "excavated_over_run_m": rate * max(data.duration_s - self.onset_s, 0.0)},
                 "evidence": self.evidence}
 
 
@@ -355,7 +454,9 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
         k = p.harmonic
         if p.base == "wheel":
             if k <= 2:
-                add(RunoutFamily(k, ww, ev_txt))
+                f = RunoutFamily(k, ww, ev_txt)
+                f.window_s = (ev.settle_s, float(ev.t_rel[-1]))
+                add(f)
             if k <= 4:
                 add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
                                    k * ww, "angle", multiple=k, evidence=ev_txt))
@@ -379,8 +480,13 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
     tz = diag.trend_t
     ch_t = max(CHANNELS, key=lambda c: abs(tz[c]))
     if abs(tz[ch_t]) > T_SIGNIFICANT:
-        add(TrendFamily(f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
-                        f"(slope {diag.trend_slope[ch_t]:.3g}/s)"))
+        ev_t = (f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
+                f"(slope {diag.trend_slope[ch_t]:.3g}/s)")
+        for t0 in (0.0,) + tuple(ev.settle_s + d for d in TrendFamily.ONSETS_AFTER_SETTLE_S):
+            if t0 < ev.split_s - 0.5:
+                f = TrendFamily(ev_t, t0)
+                f.key = f"trend{t0:g}"
+                add(f)
     st = diag.step_t
     ch_s = max(CHANNELS, key=lambda c: abs(st[c]))
     if abs(st[ch_s]) > T_SIGNIFICANT:
