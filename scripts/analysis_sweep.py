@@ -70,6 +70,7 @@ def one(args) -> dict:
             "extra": sum(k != want for k in kinds),
             "conclusion": res["conclusion"], "kinds": kinds,
             "model_form_lines": len(res["model_form_residuals"]),
+            "screened": sorted({c["name"] for c in res["screened"]}),
             "n_eff_held_out": res["split"]["n_eff_held_out"],
             "held_out_samples": int(res["_internal"]["ev"].test.sum()),
             "phi_K_ridge": post.get("phi_K_ridge"),

@@ -22,12 +22,14 @@ def test_drifting_runout_is_linear_in_its_four_numbers():
     i = np.argmin(np.abs(t - 10.0))
     assert z[i] == pytest.approx(1e-4 * np.sin(ang[i]) - 5e-5 * np.cos(ang[i]), abs=1e-12)
     assert z[-1] == pytest.approx(1.2e-4 * np.sin(ang[-1]) - 4e-5 * np.cos(ang[-1]), abs=1e-12)
-    # the family screens a constant offset, then refits it drifting; charged 4 numbers
+    # the family screens a constant offset, then refits it drifting too (charged 4 numbers
+    # to the constant's 2) and keeps the form the held-out part prefers
     f = RunoutFamily(1, 0.91)
     f.window_s = (1.0, 20.0)
     g, th = f.refit_family(np.array([1e-4, 2e-5]))
     assert f.labels == ("a_m", "b_m") and g.labels == ("a_m", "b_m", "da_m", "db_m")
-    assert list(th) == [1e-4, 2e-5, 0.0, 0.0] and f.scored_params == 4
+    assert list(th) == [1e-4, 2e-5, 0.0, 0.0]
+    assert (f.scored_params, g.scored_params) == (2, 4) and f.refit_keeps_simple
     d = g.describe(np.array([1e-4, 0.0, 2e-5, 0.0]), None)["parameters"]
     assert d["offset_start_m"] == pytest.approx(0.9e-4) and d["offset_end_m"] == pytest.approx(1.1e-4)
 

@@ -48,15 +48,18 @@ class RunoutFamily(Family):
     """Wheel runout/eccentricity (h = 1) or ovality (h = 2): e sin(h angle + phase) added to
     the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase).
 
-    Screened with a constant offset; the one kept is refitted with the offset vector free to
-    drift linearly over the run as well (:meth:`refit_family`, :class:`GrowingRunout`) and
-    charged 4 parameters.  A constant offset fitted to a drifting one leaves a line at
-    h omega_w whose amplitude grows into the held-out part; a density realisation
-    re-estimated there buys that line back (issue 12: 32x10 runout bags)."""
+    Screened with a constant offset; the one kept is refitted both ways, constant and with
+    the offset vector free to drift linearly over the run (:meth:`refit_family`,
+    :class:`GrowingRunout`, 4 parameters), and the form with the better held-out criterion
+    (each charged its own parameters) is the one confirmed (``refit_keeps_simple``).  A
+    constant offset fitted to a drifting one leaves a line at h omega_w whose amplitude
+    grows into the held-out part, and a density realisation re-estimated there buys that
+    line back (issue 12: 32x10 runout bags); a drift fitted to a steady offset over three
+    wheel turns extrapolates its own noise into the held-out part."""
 
     kind = "periodic"
-    #: (a, b) and their drifts over the run (the drifts fitted in the refit)
-    scored_params = 4
+    #: the screened (constant) form is refitted as well as the drifting one
+    refit_keeps_simple = True
 
     def __init__(self, harmonic: int, wheel_speed: float, evidence: str = "",
                  drift_window_s=None):
@@ -70,6 +73,8 @@ class RunoutFamily(Family):
         self.evidence = evidence
         self.key = f"runout{harmonic}"
         self.drift_window_s = drift_window_s
+        #: (a, b), and their drifts over the run when they drift
+        self.scored_params = len(self.labels)
         #: the window (start, end) [s] over which the drift is measured: the run's usable part
         self.window_s = None
 

@@ -161,6 +161,26 @@ def _rescore_whole(ev, fams, thetas, pred, H_cur, k_cur, results):
     return H_cur, pred, thetas
 
 
+def _refit(ev, fams2, th_try, cand, polish_iters):
+    """Whole-simulation refit of the last family of ``fams2`` with the declared model's
+    constants (and every earlier effect but a stochastic one); (thetas, prediction), the
+    prediction None when it does not simulate."""
+    if cand.holdout_refit:
+        p_full = ev.predict(fams2, th_try)
+        th_full = th_try
+        if p_full is not None:
+            th_full, p_full = ev.gauss_newton(fams2, th_try, [0], ev.train, iters=1, pred=p_full)
+        if p_full is not None:
+            th_full, p_full = _refine_realisation(ev, fams2, th_full, p_full, cand)
+        return th_full, p_full
+    free = [0] + [i for i, f in enumerate(fams2) if i > 0 and not f.holdout_refit]
+    try:
+        return ev.gauss_newton(fams2, th_try, free, ev.train,
+                               iters=polish_iters + int(getattr(cand, "extra_refit_iters", 0)))
+    except ValueError:
+        return th_try, None
+
+
 def _solve_plain(ev, pred, cols, mask):
     r = ev.stack(ev.residuals(pred), mask)
     J = np.column_stack([ev.stack(c, mask) for c in cols])
@@ -242,28 +262,28 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
             break
         H, cand, th_try, _, k, _ = results[0]
         screened_cand = cand
+        forms = [(cand, th_try, k)]
         if getattr(cand, "refit_family", None) is not None:
-            # refitted in a richer form (a step's start and ramp free as well)
-            cand, th_last = cand.refit_family(th_try[-1])
-            th_try = th_try[:-1] + [th_last]
-        fams2 = fams + [cand]
-        say(f"  refitting with {cand.name} (whole simulations)")
-        if cand.holdout_refit:
-            p_full = ev.predict(fams2, th_try)
-            th_full = th_try
-            if p_full is not None:
-                th_full, p_full = ev.gauss_newton(fams2, th_try, [0], ev.train, iters=1, pred=p_full)
-            if p_full is not None:
-                th_full, p_full = _refine_realisation(ev, fams2, th_full, p_full, cand)
-        else:
-            free = [0] + [i for i, f in enumerate(fams2) if i > 0 and not f.holdout_refit]
-            try:
-                th_full, p_full = ev.gauss_newton(fams2, th_try, free, ev.train,
-                                                  iters=polish_iters + int(getattr(cand, "extra_refit_iters", 0)))
-            except ValueError:
-                p_full = None
-        if p_full is None:
+            # refitted in a richer form (a step's start and ramp free as well; a runout's
+            # offset drifting); with ``refit_keeps_simple`` the screened form is refitted
+            # too and the richer one must earn its extra parameters on the held-out part
+            rich, th_last = cand.refit_family(th_try[-1])
+            k_rich = k_cur + max(k - k_cur, _n_scored_params(rich))
+            rich_form = (rich, th_try[:-1] + [th_last], k_rich)
+            forms = [rich_form] + (forms if getattr(cand, "refit_keeps_simple", False) else [])
+        best = None
+        for cand_f, th_f, k_f in forms:
+            say(f"  refitting with {cand_f.name} (whole simulations)")
+            th_full_f, p_full_f = _refit(ev, fams + [cand_f], th_f, cand_f, polish_iters)
+            if p_full_f is None:
+                continue
+            H_f = ev.criterion(p_full_f, ev.test, k_f)
+            if best is None or H_f < best[0]:
+                best = (H_f, cand_f, th_full_f, p_full_f, k_f)
+        if best is None:
             break
+        _, cand, th_full, p_full, k = best
+        fams2 = fams + [cand]
         H_full = ev.criterion(p_full, ev.test, k)
         r_old, r_new = ev.rms(pred, ev.test), ev.rms(p_full, ev.test)
         gain = _best_gain(r_old, r_new)
