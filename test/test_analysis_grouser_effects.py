@@ -41,6 +41,8 @@ def test_excavation_has_its_own_level_and_starts_at_its_onset():
     assert z[-1] == pytest.approx(-1e-4 - 2e-5 * 7.0)
     f = TrendFamily("", 2.0)
     assert f.labels == ("rate_m_s", "level_m") and f.scored_params == 3 and f.group == "trend"
+    # excavation removes soil: a rate that lifts the rig is not one
+    assert f.material(np.array([1e-5, -2e-4])) and not f.material(np.array([-1e-5, 0.0]))
 
 
 @pytest.mark.parametrize("preset,seed,effect,duration_s", [

@@ -208,6 +208,12 @@ class TrendFamily(Family):
     def effects(self, theta):
         return [LevelledExcavation(float(theta[0]), self.onset_s, float(theta[1]))]
 
+    def material(self, theta) -> bool:
+        """Excavation removes soil: a rate that lifts the rig is not one (with a level of its
+        own the line can otherwise tilt either way to take up another effect's shape error,
+        e.g. a soil change's ramp)."""
+        return float(theta[0]) > 0.0
+
     def describe(self, theta, data):
         rate = float(theta[0])
         return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
