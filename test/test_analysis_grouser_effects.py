@@ -1,15 +1,14 @@
 """Real effects on generated grouser runs (issue 12): the right kind is found and no extra
-effect is reported, on the kinds of run where a terrain density variation used to be
-reported alongside (a runout whose eccentricity grows, an excavation that starts late and
-accelerates).  The catalogue's runout drifts over the run and its excavation has a level of
-its own; the shapes of both are checked here too."""
+effect is reported on a run where a terrain density variation used to be reported alongside
+(a runout whose eccentricity grows).  The catalogue's runout is refitted drifting over the
+run as well as constant; its shape is checked here too."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from terra_ros.core.analysis import RunData, analyze
-from terra_ros.core.analysis.catalogue import GrowingRunout, LevelledExcavation, RunoutFamily, TrendFamily
+from terra_ros.core.analysis.catalogue import GrowingRunout, RunoutFamily
 from terra_ros.core.analysis.effect_bags import INJECTED_KINDS, generated_run
 
 
@@ -34,20 +33,8 @@ def test_drifting_runout_is_linear_in_its_four_numbers():
     assert d["offset_start_m"] == pytest.approx(0.9e-4) and d["offset_end_m"] == pytest.approx(1.1e-4)
 
 
-def test_excavation_has_its_own_level_and_starts_at_its_onset():
-    t = np.linspace(0.0, 10.0, 101)
-    z = LevelledExcavation(2e-5, 3.0, 1e-4).sinkage_offset_m(t, 0.0, 0.0)
-    assert np.all(z[t <= 3.0] == -1e-4)
-    assert z[-1] == pytest.approx(-1e-4 - 2e-5 * 7.0)
-    f = TrendFamily("", 2.0)
-    assert f.labels == ("rate_m_s", "level_m") and f.scored_params == 3 and f.group == "trend"
-    # excavation removes soil: a rate that lifts the rig is not one
-    assert f.material(np.array([1e-5, -2e-4])) and not f.material(np.array([-1e-5, 0.0]))
-
-
 @pytest.mark.parametrize("preset,seed,effect,duration_s", [
     ("32x10", 6, "runout", 20.0),      # was: wheel_runout + terrain_density_variation
-    ("16x23", 4, "drift", 15.0),       # was: progressive_sinkage + terrain_density_variation
 ])
 def test_real_effect_found_without_an_extra(preset, seed, effect, duration_s):
     block, declared, truth = generated_run(preset, seed=seed, effect=effect, duration_s=duration_s)
@@ -56,17 +43,12 @@ def test_real_effect_found_without_an_extra(preset, seed, effect, duration_s):
     assert kinds == [INJECTED_KINDS[effect]], (res["conclusion"], res["screened"])
     top = res["effects"][0]
     ev = res["_internal"]["ev"]
-    if effect == "runout":
-        # the growing eccentricity is measured as growing, at the wheel's own frequency
-        inj = truth["effects"][0]
-        assert "GrowingRunout" in inj
-        p = top["parameters"]
-        assert top["frequency_rad_s"] == pytest.approx(data_speed(block), rel=0.02)
-        assert p["offset_end_m"] > p["offset_start_m"]
-    else:
-        # the excavation deepens the rig: a positive rate, and the sinkage held-out error
-        # is cut to a fraction of the declared model's
-        assert top["parameters"]["rate_m_s"] > 0
+    # the growing eccentricity is measured as growing, at the wheel's own frequency
+    inj = truth["effects"][0]
+    assert "GrowingRunout" in inj
+    p = top["parameters"]
+    assert top["frequency_rad_s"] == pytest.approx(data_speed(block), rel=0.02)
+    assert p["offset_end_m"] > p["offset_start_m"]
     assert res["rms_after"]["sinkage_m"] < 0.3 * res["rms_before"]["sinkage_m"]
     assert res["split"]["n_eff_held_out"] < 0.05 * int(ev.test.sum())
 

@@ -150,76 +150,30 @@ class PressureFamily(Family):
                 "parameters": p, "evidence": self.evidence}
 
 
-class LevelledExcavation(fx.Effect):
-    """Excavation at ``rate_m_s`` from ``onset_s`` on, with the soil surface under the wheel
-    ``level_m`` lower than the soil model's from the start: the forces act as if the wheel
-    were rate (t - onset)+ + level shallower than the rig position (``fx.ProgressiveSinkage``
-    plus a constant)."""
-
-    name = "progressive_sinkage"
-    kind = "trend"
-
-    def __init__(self, rate_m_s: float, onset_s: float, level_m: float):
-        self.rate_m_s, self.onset_s, self.level_m = float(rate_m_s), float(onset_s), float(level_m)
-
-    def sinkage_offset_m(self, t_s, x_m, wheel_angle_rad):
-        t = np.asarray(t_s, float)
-        return -self.rate_m_s * np.maximum(t - self.onset_s, 0.0) - self.level_m
-
-    def parameters(self):
-        return {"rate_m_s": self.rate_m_s, "onset_s": self.onset_s, "level_m": self.level_m}
-
-
 class TrendFamily(Family):
     """Progressive sinkage by excavation (thesis Sec. 6.4.1, future work 1): the soil below the
-    wheel is removed at ``rate_m_s`` from ``onset_s`` on, and its surface may already be
-    ``level_m`` off the soil model's at the start (:class:`LevelledExcavation`).
-
-    Why the level: with the trend pinned to zero at t = 0 only the soil constants can set the
-    sinkage level, and they set the forces too.  A later-starting (or accelerating)
-    excavation then trades its rate against the soil: the train part barely tells the rates
-    apart, the train-best one extrapolates badly, and a density realisation is left to buy
-    the held-out part back (issue 12).  The level is what the grousers had already milled
-    away (or the sinkage reference's offset), and it acts on the sinkage alone.
-
-    Excavation needs the grousers to have dug in and the slip to have built up, so it need
-    not run from the first sample: screened at a few onsets (a group; the train part picks
-    one) with rate and level, linear in both; the onset counts as a fitted parameter."""
+    wheel is removed at ``rate_m_s``."""
 
     name = "progressive_sinkage"
     kind = "trend"
+    labels = ("rate_m_s",)
     key = "trend"
-    group = "trend"
-    labels = ("rate_m_s", "level_m")
-    #: rate, level and the onset (chosen by the screening grid)
-    scored_params = 3
     #: the soil is milled away below the wheel, so the rig keeps sinking: a kept trend must
     #: cut the sinkage's held-out RMS by the materiality fraction itself
     acts_on = "sinkage_m"
-    #: screening onsets after the settling time [s] (besides t = 0)
-    ONSETS_AFTER_SETTLE_S = (1.0, 2.0)
 
-    def __init__(self, evidence="", onset_s: float = 0.0):
+    def __init__(self, evidence=""):
         super().__init__()
-        self.onset_s = float(onset_s)
-        self.step = np.array([2e-5, 2e-5])
+        self.step = np.array([2e-5])
         self.evidence = evidence
 
     def effects(self, theta):
-        return [LevelledExcavation(float(theta[0]), self.onset_s, float(theta[1]))]
-
-    def material(self, theta) -> bool:
-        """Excavation removes soil: a rate that lifts the rig is not one (with a level of its
-        own the line can otherwise tilt either way to take up another effect's shape error,
-        e.g. a soil change's ramp)."""
-        return float(theta[0]) > 0.0
+        return [fx.ProgressiveSinkage(float(theta[0]))]
 
     def describe(self, theta, data):
-        rate = float(theta[0])
         return {"name": self.name, "kind": self.kind, "frequency_rad_s": None,
-                "parameters": {"rate_m_s": rate, "onset_s": self.onset_s,
-                               "level_m": float(theta[1]),
-                               "excavated_over_run_m": rate * max(data.duration_s - self.onset_s, 0.0)},
+                "parameters": {"rate_m_s": float(theta[0]),
+                               "excavated_over_run_m": float(theta[0]) * data.duration_s},
                 "evidence": self.evidence}
 
 
@@ -491,13 +445,8 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
     tz = diag.trend_t
     ch_t = max(CHANNELS, key=lambda c: abs(tz[c]))
     if abs(tz[ch_t]) > T_SIGNIFICANT:
-        ev_t = (f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
-                f"(slope {diag.trend_slope[ch_t]:.3g}/s)")
-        for t0 in (0.0,) + tuple(ev.settle_s + d for d in TrendFamily.ONSETS_AFTER_SETTLE_S):
-            if t0 < ev.split_s - 0.5:
-                f = TrendFamily(ev_t, t0)
-                f.key = f"trend{t0:g}"
-                add(f)
+        add(TrendFamily(f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
+                        f"(slope {diag.trend_slope[ch_t]:.3g}/s)"))
     st = diag.step_t
     ch_s = max(CHANNELS, key=lambda c: abs(st[c]))
     if abs(st[ch_s]) > T_SIGNIFICANT:
