@@ -18,32 +18,96 @@ def _ab(theta):
     return math.hypot(a, b), math.atan2(b, a)
 
 
+class GrowingRunout(fx.Effect):
+    """Runout whose eccentricity vector drifts linearly through the run:
+    (a + a' u) sin(h angle) + (b + b' u) cos(h angle), u = (t - t_c) / span.  The rim's
+    offset need not hold still over a run (a hub working loose, soil caking on one side of
+    the rim); a line's slowly varying amplitude and phase, to first order."""
+
+    name = "wheel_runout"
+    kind = "periodic"
+
+    def __init__(self, a_m, b_m, da_m, db_m, harmonic: int, wheel_speed_rad_s: float,
+                 t_centre_s: float, span_s: float):
+        self.a, self.b, self.da, self.db = float(a_m), float(b_m), float(da_m), float(db_m)
+        self.harmonic = int(harmonic)
+        self.t_centre_s, self.span_s = float(t_centre_s), max(float(span_s), 1e-6)
+        self.frequency_rad_s = self.harmonic * float(wheel_speed_rad_s)
+
+    def sinkage_offset_m(self, t_s, x_m, wheel_angle_rad):
+        u = (np.asarray(t_s, float) - self.t_centre_s) / self.span_s
+        arg = self.harmonic * np.asarray(wheel_angle_rad, float)
+        return (self.a + self.da * u) * np.sin(arg) + (self.b + self.db * u) * np.cos(arg)
+
+    def parameters(self):
+        return {"a_m": self.a, "b_m": self.b, "da_m": self.da, "db_m": self.db,
+                "harmonic": self.harmonic}
+
+
 class RunoutFamily(Family):
     """Wheel runout/eccentricity (h = 1) or ovality (h = 2): e sin(h angle + phase) added to
-    the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase)."""
+    the sinkage at which the soil forces act; (a, b) = e (cos phase, sin phase).
+
+    Screened with a constant offset; the one kept is refitted both ways, constant and with
+    the offset vector free to drift linearly over the run (:meth:`refit_family`,
+    :class:`GrowingRunout`, 4 parameters), and the form with the better held-out criterion
+    (each charged its own parameters) is the one confirmed (``refit_keeps_simple``).  A
+    constant offset fitted to a drifting one leaves a line at h omega_w whose amplitude
+    grows into the held-out part, and a density realisation re-estimated there buys that
+    line back (issue 12: 32x10 runout bags); a drift fitted to a steady offset over three
+    wheel turns extrapolates its own noise into the held-out part."""
 
     kind = "periodic"
-    labels = ("a_m", "b_m")
+    #: the screened (constant) form is refitted as well as the drifting one
+    refit_keeps_simple = True
 
-    def __init__(self, harmonic: int, wheel_speed: float, evidence: str = ""):
+    def __init__(self, harmonic: int, wheel_speed: float, evidence: str = "",
+                 drift_window_s=None):
+        self.drifting = drift_window_s is not None
+        self.labels = ("a_m", "b_m") + (("da_m", "db_m") if self.drifting else ())
         super().__init__()
         self.harmonic = harmonic
         self.wheel_speed = wheel_speed
         self.name = "wheel_runout" if harmonic == 1 else f"wheel_runout_h{harmonic}"
-        self.step = np.array([1e-5, 1e-5])
+        self.step = np.full(len(self.labels), 1e-5)
         self.evidence = evidence
         self.key = f"runout{harmonic}"
+        self.drift_window_s = drift_window_s
+        #: (a, b), and their drifts over the run when they drift
+        self.scored_params = len(self.labels)
+        #: the window (start, end) [s] over which the drift is measured: the run's usable part
+        self.window_s = None
+
+    def _window(self):
+        t0, t1 = self.drift_window_s
+        return 0.5 * (t0 + t1), t1 - t0
 
     def effects(self, theta):
+        if self.drifting:
+            tc, span = self._window()
+            return [GrowingRunout(*map(float, theta[:4]), self.harmonic, self.wheel_speed, tc, span)]
         e, ph = _ab(theta)
         return [fx.WheelRunout(e, ph, self.harmonic, self.wheel_speed)] if e > 0 else []
 
+    def refit_family(self, theta):
+        """The same runout with its offset vector drifting over the run too."""
+        f = RunoutFamily(self.harmonic, self.wheel_speed, self.evidence, self.window_s)
+        f.key = self.key
+        return f, np.array([float(theta[0]), float(theta[1]), 0.0, 0.0])
+
     def describe(self, theta, data):
         e, ph = _ab(theta)
+        p = {"offset_m": e, "phase_rad": ph, "harmonic": self.harmonic}
+        if self.drifting:
+            tc, span = self._window()
+            e0, ph0 = _ab(np.asarray(theta[:2]) - 0.5 * np.asarray(theta[2:4]))
+            e1, ph1 = _ab(np.asarray(theta[:2]) + 0.5 * np.asarray(theta[2:4]))
+            p.update({"offset_at_s": tc, "offset_start_m": e0, "offset_end_m": e1,
+                      "phase_start_rad": ph0, "phase_end_rad": ph1,
+                      "drift_window_s": [tc - 0.5 * span, tc + 0.5 * span]})
         return {"name": self.name, "kind": self.kind,
                 "frequency_rad_s": self.harmonic * self.wheel_speed,
-                "parameters": {"offset_m": e, "phase_rad": ph, "harmonic": self.harmonic},
-                "evidence": self.evidence}
+                "parameters": p, "evidence": self.evidence}
 
 
 class PressureFamily(Family):
@@ -355,7 +419,9 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
         k = p.harmonic
         if p.base == "wheel":
             if k <= 2:
-                add(RunoutFamily(k, ww, ev_txt))
+                f = RunoutFamily(k, ww, ev_txt)
+                f.window_s = (ev.settle_s, float(ev.t_rel[-1]))
+                add(f)
             if k <= 4:
                 add(PressureFamily("wheel_synchronous_pressure" + ("" if k == 1 else f"_h{k}"),
                                    k * ww, "angle", multiple=k, evidence=ev_txt))
