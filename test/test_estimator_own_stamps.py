@@ -157,6 +157,9 @@ def _replay_final(path, ros_env, tmp_path, name):
             _, v, s, _ = m.latest(n)
             out[n] = (v, s)
         received = {t: int(vals["received " + t]) for t in bagio.MEASUREMENT_TOPICS}
+        # the node's own-stamp counters and health, for a failure's message
+        print(f"{name}: {m.diagnostics[-1]['message']}; "
+              + ", ".join(f"{k}: {v}" for k, v in vals.items() if k.startswith("own stamps")))
         return out, int(vals["samples_accepted"]), received
     finally:
         m.close()
