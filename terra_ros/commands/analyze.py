@@ -114,6 +114,8 @@ def run(args) -> int:
 def _print_summary(j):
     from ..core.analysis.report import UNITS
     print(f"{j['source']}: {j['conclusion']}")
+    for note in (j.get("channels") or {}).get("not_checked", []):
+        print(f"  ({note})")
     for e in j["effects"]:
         fr = "" if e["frequency_rad_s"] is None else f" at {e['frequency_rad_s']:.4g} rad/s"
         print(f"  {e['name']} [{e['kind']}]{fr}: " + ", ".join(
@@ -121,4 +123,7 @@ def _print_summary(j):
             for k, v in e["parameters"].items()))
     print("  held-out RMS        before        after")
     for ch, (f, u) in UNITS.items():
+        if j["rms_before"][ch] is None:
+            print(f"  {ch:<16} {'not measured':>12}")
+            continue
         print(f"  {ch:<16} {j['rms_before'][ch] * f:12.5g} {j['rms_after'][ch] * f:12.5g}  {u}")

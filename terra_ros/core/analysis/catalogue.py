@@ -408,7 +408,7 @@ class StochasticFamily(Family):
         for k in range(len(self.knots)):
             m = int(round((self.knots[k] - self.knots[kc]) / self.dt))
             col = {}
-            for ch in CHANNELS:
+            for ch in ev.channels:
                 base = (p[ch] - pred[ch]) / h if p is not None else np.zeros(n)
                 out = np.zeros(n)
                 if m >= 0:
@@ -435,6 +435,11 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
     out, keys = [], set()
 
     def add(f):
+        # judged on a channel that is not measured: not offered (docs/analysis.md)
+        direct = getattr(f, "acts_on", None)
+        if direct is not None and direct not in data.measured:
+            ev.not_offered[f.name] = direct
+            return
         if f.key not in keys:
             keys.add(f.key)
             out.append(f)
@@ -483,7 +488,7 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
             add(PressureFamily("thesis_oscillation", f, "terrain", wavenumber=kappa,
                                evidence=ev_txt, law="speed law omega = kappa V (ERRATA 4)"))
     tz = diag.trend_t
-    ch_t = max(CHANNELS, key=lambda c: abs(tz[c]))
+    ch_t = max(tz, key=lambda c: abs(tz[c]))          # over the measured channels
     if abs(tz[ch_t]) > T_SIGNIFICANT:
         ev_t = (f"linear trend in the {ch_t} residual, t = {tz[ch_t]:.1f} "
                 f"(slope {diag.trend_slope[ch_t]:.3g}/s)")
@@ -493,7 +498,7 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
                 f.key = f"trend{t0:g}"
                 add(f)
     st = diag.step_t
-    ch_s = max(CHANNELS, key=lambda c: abs(st[c]))
+    ch_s = max(st, key=lambda c: abs(st[c]))
     if abs(st[ch_s]) > T_SIGNIFICANT:
         t0 = diag.step_time_s[ch_s]
         ev_s = (f"mean of the {ch_s} residual changes at {t0:.2f} s, t = {st[ch_s]:.1f}")
@@ -510,7 +515,7 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
                 f.key = f"step{at:.3f}:{ramp:g}"
                 add(f)
     lowf = diag.lowfreq_excess
-    ch_l = max(CHANNELS, key=lambda c: lowf[c])
+    ch_l = max(lowf, key=lambda c: lowf[c])
     if lowf[ch_l] > 4.0 or abs(tz[ch_t]) > T_SIGNIFICANT or abs(st[ch_s]) > T_SIGNIFICANT:
         ev_l = (f"broadband low-frequency excess in the {ch_l} residual: "
                 f"{lowf[ch_l]:.1f}x the 1-3 Hz level below 0.5 Hz")
@@ -529,8 +534,8 @@ def build_candidates(data, diag: Diagnosis, ev) -> list:
 
 def _friction_sig(diag) -> bool:
     f = diag.friction
-    if not f:
-        return False
+    if not f or not {"sinkage_m", "normal_force_N"} <= set(f):
+        return False                   # the signature compares these two channels
     z = f["sinkage_m"]["amplitude_ratio_error"]
     n = f["normal_force_N"]["amplitude_ratio_error"]
     return abs(z - n) > 0.1 or abs(f["sinkage_m"]["corr_with_velocity_sign"]) > 0.2
@@ -539,7 +544,7 @@ def _friction_sig(diag) -> bool:
 def _friction_text(diag, x3) -> str:
     f = diag.friction
     parts = []
-    if f:
+    if {"sinkage_m", "normal_force_N"} <= set(f):
         parts.append("sinkage oscillation off by {:+.0%} of the model's, normal force by {:+.0%}"
                      .format(f["sinkage_m"]["amplitude_ratio_error"],
                              f["normal_force_N"]["amplitude_ratio_error"]))

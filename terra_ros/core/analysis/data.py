@@ -11,7 +11,11 @@ import yaml
 from scipy import signal
 
 from ..config import TestbedConfig, config_from_contract_yaml
-from ..samples import CHANNELS
+from ..samples import CHANNELS, declared_channels
+
+#: the channels the soil shapes: at least one of them must be measured (the normal force
+#: alone is the rig's load, which the declared model reproduces whatever the soil)
+SOIL_CHANNELS = ("sinkage_m", "drawbar_pull_N", "torque_Nm")
 
 
 class AnalysisError(ValueError):
@@ -30,6 +34,11 @@ class RunData:
     #: samples were filtered at ``decimation`` x the logged rate, then every k-th kept
     #: (/testbed/config ``run.decimation`` or ``sensor.filter_sample_rate_Hz``)
     decimation: int = 1
+    #: the source's ``channels:`` list (/testbed/config; None: not given)
+    listed: tuple | None = None
+    #: the channels measured (set by :meth:`checked`: those not NaN throughout, CONTRACT
+    #: "Channels not measured"); the analysis runs on these only
+    measured: tuple = CHANNELS
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -40,7 +49,8 @@ class RunData:
                    wheel_speed_rad_s=np.asarray(bag.wheel_speed_rad_s, float),
                    carriage_speed_m_s=np.asarray(bag.carriage_speed_m_s, float),
                    declared=bag.config, source=str(source or bag.path),
-                   decimation=_decimation(bag.config_yaml, bag.config)).checked()
+                   decimation=_decimation(bag.config_yaml, bag.config),
+                   listed=_listed(bag.config_yaml)).checked()
 
     @classmethod
     def from_block(cls, block, declared: dict | str, source: str = "block") -> "RunData":
@@ -51,13 +61,16 @@ class RunData:
                    wheel_angle_rad=np.asarray(block.wheel_angle_rad, float),
                    wheel_speed_rad_s=np.asarray(block.wheel_speed_rad_s, float),
                    carriage_speed_m_s=np.asarray(block.carriage_speed_m_s, float),
-                   declared=config_from_contract_yaml(text), source=source).checked()
+                   declared=config_from_contract_yaml(text), source=source,
+                   listed=_listed(text)).checked()
 
     def checked(self) -> "RunData":
         n = len(self.t_s)
         if n < 200:
             raise AnalysisError(f"{self.source}: only {n} samples (need at least 200)")
-        arrays = {"t_s": self.t_s, **self.channels, "wheel_angle_rad": self.wheel_angle_rad,
+        self.measured = self._measured_channels(n)
+        arrays = {"t_s": self.t_s, **{ch: self.channels[ch] for ch in self.measured},
+                  "wheel_angle_rad": self.wheel_angle_rad,
                   "wheel_speed_rad_s": self.wheel_speed_rad_s,
                   "carriage_speed_m_s": self.carriage_speed_m_s}
         for name, a in arrays.items():
@@ -79,8 +92,8 @@ class RunData:
             raise AnalysisError(f"{self.source}: the wheel does not turn (omega_w <= 0)")
         # the model's domain 0 < eta z < r (as the estimator): sinkage in mm, or of another wheel
         zmax = 0.999 * self.declared.wheel.radius_m / max(self.declared.contact.eta, 1.0)
-        z_med = float(np.median(self.channels["sinkage_m"]))
-        if not 0.0 < z_med < zmax:
+        z_med = float(np.median(self.channels["sinkage_m"])) if "sinkage_m" in self.measured else None
+        if z_med is not None and not 0.0 < z_med < zmax:
             raise AnalysisError(f"{self.source}: median sinkage {z_med:.4g} m is outside the "
                                 f"model's domain (0, {zmax:.4g}) m of the declared wheel "
                                 "(units: metres, + down)")
@@ -93,6 +106,30 @@ class RunData:
             raise AnalysisError(f"{self.source}: the slip changes during the run ({a:.3g} -> {b:.3g}); "
                                 "analyze one operating point at a time")
         return self
+
+    def _measured_channels(self, n: int) -> tuple:
+        """The channels not NaN throughout; refuses a listed channel that is NaN throughout
+        and a source with too little left (one line naming what is missing)."""
+        out = []
+        for ch in CHANNELS:
+            a = self.channels.get(ch)
+            if a is None or (np.shape(a) == (n,) and np.all(np.isnan(a))):
+                if self.listed is not None and ch in self.listed:
+                    raise AnalysisError(f"{self.source}: {ch} is listed in /testbed/config "
+                                        "channels: but NaN in every message")
+                self.channels[ch] = np.full(n, np.nan)
+                continue
+            out.append(ch)
+        if not set(out) & set(SOIL_CHANNELS):
+            missing = [ch for ch in SOIL_CHANNELS if ch not in out]
+            raise AnalysisError(f"{self.source}: too little measured: {', '.join(missing)} "
+                                "not measured; the normal force alone is the rig's load, so "
+                                "neither the soil nor an effect on it can be judged")
+        return tuple(out)
+
+    @property
+    def not_measured(self) -> tuple:
+        return tuple(ch for ch in CHANNELS if ch not in self.measured)
 
     # -- derived -----------------------------------------------------------------------------
     @property
@@ -133,12 +170,17 @@ class RunData:
         cfg = self.declared
         cfg = replace(cfg, run=replace(cfg.run, sample_rate_Hz=cfg.run.sample_rate_Hz * self.decimation))
         slip = min(max(self.slip, 0.0), 0.99)
-        z0 = float(np.clip(self.channels["sinkage_m"][0], 1e-4, 0.5 * cfg.wheel.radius_m))
-        return replace(cfg,
-                       run=replace(cfg.run, slip=slip, wheel_speed_rad_s=self.wheel_speed,
-                                   duration_s=self.duration_s),
-                       rig=replace(cfg.rig, initial_sinkage_m=z0),
-                       sensor=replace(cfg.sensor, enabled=False))
+        cfg = replace(cfg, run=replace(cfg.run, slip=slip, wheel_speed_rad_s=self.wheel_speed,
+                                       duration_s=self.duration_s),
+                      sensor=replace(cfg.sensor, enabled=False))
+        if "sinkage_m" in self.measured:
+            z0 = float(np.clip(self.channels["sinkage_m"][0], 1e-4, 0.5 * cfg.wheel.radius_m))
+        else:
+            # sinkage not measured: the run starts at the declared soil's static sinkage
+            # (Fz0(z) = W, Eq. 4.9); the settling time leaves its transient out
+            from ..testbed import static_sinkage
+            z0 = float(np.clip(static_sinkage(cfg), 1e-4, 0.5 * cfg.wheel.radius_m))
+        return replace(cfg, rig=replace(cfg.rig, initial_sinkage_m=z0))
 
 
 
@@ -169,6 +211,13 @@ def independent_fraction(x, smooth_bins: int = 25) -> float:
     if s1 <= 0 or s2 <= 0:
         return 1.0
     return float(min(1.0, max(2.0 / n, s1 * s1 / (len(floor) * s2))))
+
+
+def _listed(text: str):
+    try:
+        return declared_channels(yaml.safe_load(text) or {})
+    except (yaml.YAMLError, ValueError) as exc:
+        raise AnalysisError(str(exc).splitlines()[0]) from None
 
 
 def _decimation(text: str, cfg: TestbedConfig) -> int:

@@ -24,7 +24,6 @@ import numpy as np
 from scipy import ndimage
 
 from .. import model as tm
-from ..samples import CHANNELS
 from .data import RunData, independent_fraction
 
 #: a periodogram ordinate of filtered noise is floor * Exp(1): P(ratio > x) = e^-x
@@ -224,20 +223,21 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
     t = data.t_s[used] - data.t_s[0]
     dt = data.dt
     T = len(t) * dt
-    res = {ch: residuals[ch][used] for ch in CHANNELS}
+    chans = tuple(data.measured)            # the channels measured (CONTRACT)
+    res = {ch: residuals[ch][used] for ch in chans}
     freqs = run_frequencies(data)
     bases = base_frequencies(data)
     decl = declared_base(data)
     resol = 2 * np.pi / T
     if independence is None:
-        independence = {ch: independent_fraction(res[ch]) for ch in CHANNELS}
+        independence = {ch: independent_fraction(res[ch]) for ch in chans}
     # search band: up to where the residual's own noise floor has fallen 30 dB below its
     # low-frequency level (an undeclared filter limits it just as a declared one), at most
     # 0.45 of the sample rate
     om_max = 2 * np.pi * 0.45 / dt
     peaks, spectra, lowf, model_form = [], {}, {}, []
     trend_t, trend_slope, step_t, step_time = {}, {}, {}, {}
-    for ch in CHANNELS:
+    for ch in chans:
         x = res[ch]
         frac = independence[ch]
         xd, slope = _detrend(t, x)
@@ -308,18 +308,20 @@ def diagnose(data: RunData, residuals: dict, used: np.ndarray, pred_dynamic: dic
         step_time[ch] = float(t[j])
     # state dependence: residual vs sinkage, vs wheel angle (sin, cos), vs rig velocity sign
     state = {}
-    z = data.channels["sinkage_m"][used]
+    # (sinkage not measured: no correlation with it, None)
+    z = data.channels["sinkage_m"][used] if "sinkage_m" in chans else None
     ang = data.wheel_angle_rad[used]
-    for ch in CHANNELS:
+    for ch in chans:
         x = res[ch]
         r_ang = _sine_amp(ang, x, 1.0)
-        state[ch] = {"corr_with_sinkage": float(np.corrcoef(x, z)[0, 1]) if np.std(z) > 0 else 0.0,
+        state[ch] = {"corr_with_sinkage": None if z is None else
+                     float(np.corrcoef(x, z)[0, 1]) if np.std(z) > 0 else 0.0,
                      "wheel_angle_sine_amplitude": r_ang}
     friction = {}
     if pred_dynamic is not None and velocity is not None:
         v = velocity[used]
         sgn = np.tanh(v / (0.3 * (np.std(v) + 1e-12)))
-        for ch in CHANNELS:
+        for ch in chans:
             x = res[ch]
             d = pred_dynamic[ch][used]
             dd = float(np.dot(d, d)) or 1e-30

@@ -35,8 +35,12 @@ SPECS = {
 
 
 def make_effect_bag(name: str, out, duration_s: float | None = None, seed: int = 1,
-                    overwrite: bool = False) -> dict:
+                    overwrite: bool = False, not_measured=(), channels=None) -> dict:
     """Simulate spec ``name`` with sensor noise + the 5 Hz filter and write the bag at ``out``.
+
+    ``not_measured``: channels the source does not measure (CONTRACT "Channels not
+    measured"): NaN in every message, the sinkage by leaving its topic out.  ``channels``:
+    the ``channels:`` list the /testbed/config declares (None: none).
 
     Returns the truth: {"effect": name, "kind", "effects": [repr], "parameters",
     "frequency_rad_s", "declared": /testbed/config dict}.
@@ -50,13 +54,18 @@ def make_effect_bag(name: str, out, duration_s: float | None = None, seed: int =
     effects = make(cfg)
     block = simulate(cfg, seed=seed, effects=effects)
     declared = contract_config_dict(cfg, declare_dynamic=declare_dyn)
+    if channels is not None:
+        declared["channels"] = list(channels)
+    block = replace(block, **{ch: block.t_s * math.nan for ch in not_measured if ch != "sinkage_m"})
+    omit = (bagio.SINKAGE,) if "sinkage_m" in not_measured else ()
     freq = next((e.frequency_rad_s for e in effects if e.frequency_rad_s is not None), None)
     if name == "undeclared_oscillation":
         freq = cfg.wheel.grouser_count * cfg.run.wheel_speed_rad_s
     truth = {"effect": name, "kind": kind, "effects": [repr(e) for e in effects],
              "parameters": [e.parameters() for e in effects], "frequency_rad_s": freq,
              "seed": seed, "simulation": config_to_dict(cfg), "declared_dynamic": declare_dyn}
-    bagio.write_bag(out, block, declared, truth=truth, overwrite=overwrite, truth_samples=False)
+    bagio.write_bag(out, block, declared, truth=truth, overwrite=overwrite, truth_samples=False,
+                    omit_topics=omit)
     return {**truth, "declared": declared}
 
 

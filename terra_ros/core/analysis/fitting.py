@@ -269,10 +269,16 @@ class Evaluator:
         self.test = usable & (t >= self.split_s)
         self.t_rel = t
         self.meas = data.channels
+        #: the channels every residual, weight, criterion and column is made of: the
+        #: measured ones (CONTRACT "Channels not measured"); predictions hold all four
+        self.channels = tuple(data.measured)
+        #: candidate families not offered because the channel they must be judged on is not
+        #: measured (name -> channel; :func:`.catalogue.build_candidates`)
+        self.not_offered = {}
         # until the declared model has been fitted: the measured channels' own spread and
         # spectra; then :meth:`set_noise_from` takes both from the residual
-        self.sigma = {ch: max(float(np.std(data.channels[ch][usable])), 1e-12) for ch in CHANNELS}
-        self.independence = {ch: independent_fraction(data.channels[ch][usable]) for ch in CHANNELS}
+        self.sigma = {ch: max(float(np.std(data.channels[ch][usable])), 1e-12) for ch in self.channels}
+        self.independence = {ch: independent_fraction(data.channels[ch][usable]) for ch in self.channels}
         self.progress = progress or (lambda msg: None)
         self.n_sims = 0
         #: the declared term's model-form nuisance (None until :func:`fit_declared` sets it)
@@ -284,7 +290,7 @@ class Evaluator:
         """Noise level and effective-sample share per channel from the residual of ``pred``
         on the usable part (held fixed afterwards, so every candidate is scored alike)."""
         res = self.residuals(pred)
-        for ch in CHANNELS:
+        for ch in self.channels:
             r = res[ch][self.used]
             self.sigma[ch] = max(float(np.sqrt(np.mean(r * r))), 1e-12)
             self.independence[ch] = independent_fraction(r)
@@ -294,7 +300,7 @@ class Evaluator:
         n = int(np.sum(mask))
         if ch is not None:
             return max(2.0, n * self.independence[ch])
-        return max(2.0, n * float(np.mean([self.independence[c] for c in CHANNELS])))
+        return max(2.0, n * float(np.mean([self.independence[c] for c in self.channels])))
 
     @property
     def n_eff_train(self) -> float:
@@ -343,7 +349,7 @@ class Evaluator:
 
     def raw_residuals(self, pred) -> dict:
         """measured - predicted, before the model-form nuisance is taken out."""
-        return {ch: self.meas[ch] - pred[ch] for ch in CHANNELS}
+        return {ch: self.meas[ch] - pred[ch] for ch in self.channels}
 
     def residuals(self, pred) -> dict:
         """measured - predicted, with the declared term's model-form nuisance taken out when
@@ -361,30 +367,30 @@ class Evaluator:
     # -- criteria --------------------------------------------------------------------------------
     def rms(self, pred, mask) -> dict:
         r = self.residuals(pred)
-        return {ch: float(np.sqrt(np.mean(r[ch][mask] ** 2))) for ch in CHANNELS}
+        return {ch: float(np.sqrt(np.mean(r[ch][mask] ** 2))) for ch in self.channels}
 
     def criterion(self, pred, mask, k: int) -> float:
         """BIC-type score on ``mask``: sum_ch n_eff_ch ln(MSE_ch) + k ln(n_eff) (lower is
         better); n_eff_ch from each channel's own residual spectrum (:meth:`n_eff`)."""
         s = 0.0
         r = self.residuals(pred)
-        for ch in CHANNELS:
+        for ch in self.channels:
             mse = float(np.mean(r[ch][mask] ** 2))
             s += self.n_eff(mask, ch) * math.log(max(mse, 1e-300))
         return s + k * math.log(self.n_eff(mask))
 
     def weighted_cost(self, pred, mask) -> float:
         r = self.residuals(pred)
-        return sum(float(np.mean(r[ch][mask] ** 2)) / self.sigma[ch] ** 2 for ch in CHANNELS)
+        return sum(float(np.mean(r[ch][mask] ** 2)) / self.sigma[ch] ** 2 for ch in self.channels)
 
     # -- linear algebra helpers --------------------------------------------------------------------
     def stack(self, arrays: dict, mask, counted: bool = False) -> np.ndarray:
         """Channels on ``mask`` over their noise level; ``counted``: also times
         sqrt(n_eff/n), so that the rows weigh what their independent samples are worth."""
         if not counted:
-            return np.concatenate([arrays[ch][mask] / self.sigma[ch] for ch in CHANNELS])
+            return np.concatenate([arrays[ch][mask] / self.sigma[ch] for ch in self.channels])
         return np.concatenate([arrays[ch][mask] * math.sqrt(self.independence[ch]) / self.sigma[ch]
-                               for ch in CHANNELS])
+                               for ch in self.channels])
 
     def columns(self, families, thetas, pred, which: list[int]) -> list[dict]:
         """Finite-difference columns d pred / d theta for the families with index in which."""
@@ -415,9 +421,9 @@ class Evaluator:
                     h = -h
                     p = self.predict(families, th)
                 if p is None:
-                    cols.append({ch: np.zeros(self.data.n) for ch in CHANNELS})
+                    cols.append({ch: np.zeros(self.data.n) for ch in self.channels})
                 else:
-                    cols.append({ch: (p[ch] - pred[ch]) / h for ch in CHANNELS})
+                    cols.append({ch: (p[ch] - pred[ch]) / h for ch in self.channels})
         return self.project(cols, pred)
 
     def solve(self, families, thetas, pred, cols, free: list[int], mask, lam=1e-6):
@@ -488,11 +494,12 @@ def quasi_static_fit(ev: Evaluator, base: BaseFamily) -> np.ndarray:
     from scipy.optimize import least_squares
 
     m = ev.train
-    means = {ch: float(np.mean(ev.meas[ch][m])) for ch in CHANNELS}
+    means = {ch: float(np.mean(ev.meas[ch][m])) for ch in ev.channels}
+    # the static balance's three outputs, each only where it is measured
+    used = [ch for ch in ("sinkage_m", "drawbar_pull_N", "torque_Nm") if ch in means]
     cfg0 = ev.cfg0
-    scale = {"sinkage_m": 0.01 * abs(means["sinkage_m"]) + 1e-5,
-             "drawbar_pull_N": 0.01 * abs(means["drawbar_pull_N"]) + 0.02,
-             "torque_Nm": 0.01 * abs(means["torque_Nm"]) + 0.002}
+    floor = {"sinkage_m": 1e-5, "drawbar_pull_N": 0.02, "torque_Nm": 0.002}
+    scale = {ch: 0.01 * abs(means[ch]) + floor[ch] for ch in used}
     idx = [0, 1, 2, 3]
     th0 = base.theta0.copy()
 
@@ -504,10 +511,10 @@ def quasi_static_fit(ev: Evaluator, base: BaseFamily) -> np.ndarray:
             z = static_sinkage(cfg)
             fp = tm.force_parts(z, cfg.run.slip, cfg.wheel, cfg.soil, cfg.contact)
         except Exception:
-            return np.full(3 + len(idx), 1e3)
-        res = [(z - means["sinkage_m"]) / scale["sinkage_m"],
-               (float(fp.drawbar_pull_N[0]) - means["drawbar_pull_N"]) / scale["drawbar_pull_N"],
-               (float(fp.torque_Nm[0]) - means["torque_Nm"]) / scale["torque_Nm"]]
+            return np.full(len(used) + len(idx), 1e3)
+        out = {"sinkage_m": z, "drawbar_pull_N": float(fp.drawbar_pull_N[0]),
+               "torque_Nm": float(fp.torque_Nm[0])}
+        res = [(out[ch] - means[ch]) / scale[ch] for ch in used]
         pri = (u - base.prior_mean[idx]) / base.prior_sigma[idx] * 0.3
         return np.concatenate([res, pri])
 
@@ -588,7 +595,7 @@ def bandwidth_hz(x, dt: float, drop_db: float = BANDWIDTH_DROP_DB) -> float | No
 def data_bandwidth_hz(ev: Evaluator) -> float | None:
     """The narrowest bandwidth of the measured channels (:func:`bandwidth_hz`): an
     undeclared low-pass shows up here, and model content above it cannot be in the data."""
-    found = [bandwidth_hz(ev.data.channels[ch][ev.used], ev.data.dt) for ch in CHANNELS]
+    found = [bandwidth_hz(ev.data.channels[ch][ev.used], ev.data.dt) for ch in ev.channels]
     found = [b for b in found if b is not None]
     return min(found) if found else None
 

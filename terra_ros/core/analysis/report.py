@@ -31,6 +31,14 @@ def _fmt(v, ch):
     return f"{v * f:.4g} {u}"
 
 
+def _not_measured(ax, ch) -> None:
+    """An empty panel for a channel the source does not measure (nothing to plot)."""
+    ax.text(0.5, 0.5, f"{ch}: not measured", transform=ax.transAxes, ha="center",
+            va="center", fontsize=9, color="0.3")
+    ax.set_yticks([])
+    ax.set_ylabel(ch.rsplit("_", 1)[0], fontsize=8)
+
+
 def _save_compact(fig, path) -> None:
     """PNG with an adaptive 64-colour palette (line plots survive it; ~3x smaller)."""
     import io
@@ -53,6 +61,9 @@ def plot_residuals(result: dict, path: Path) -> None:
     t = ev.t_rel
     fig, axes = plt.subplots(4, 1, figsize=(8, 6.4), sharex=True)
     for ax, ch in zip(axes, CHANNELS):
+        if ch not in ev.channels:
+            _not_measured(ax, ch)
+            continue
         f, u = UNITS[ch]
         m = ev.used
         rb = (ev.meas[ch] - it["pred_before"][ch]) * f
@@ -82,6 +93,9 @@ def plot_spectra(result: dict, path: Path) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(8, 6.4), sharex=True)
     om_hi = 0.0
     for ax, ch in zip(axes, CHANNELS):
+        if ch not in db.spectra:
+            _not_measured(ax, ch)
+            continue
         om, psd, floor = db.spectra[ch]
         f, u = UNITS[ch]
         band = om > 0
@@ -140,6 +154,13 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
               f"{post['posterior_over_prior_std']['kphi_prime']:.2f}, phi "
               f"{post['posterior_over_prior_std']['phi_deg']:.2f}, K "
               f"{post['posterior_over_prior_std']['K_m']:.2f}). " + ridge, ""]
+    chn = j.get("channels")
+    if chn:
+        L += ["Channels not measured (CONTRACT \"Channels not measured\"); the analysis ran on "
+              + ", ".join(chn["measured"]) + ":", ""]
+        L += [f"- {t}" for t in chn["not_checked"]]
+        L += [f"- {name} not offered: it must show in {ch}" for name, ch in chn["not_offered"].items()]
+        L.append("")
     L += [f"**Conclusion: {j['conclusion']}.**", ""]
     if j["effects"]:
         L += ["| effect | kind | frequency [rad/s] | parameters | held-out criterion change | evidence |",
@@ -175,6 +196,9 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
     L += ["| channel | held-out RMS before | after | ratio |", "|---|---|---|---|"]
     for ch in CHANNELS:
         b, a = j["rms_before"][ch], j["rms_after"][ch]
+        if b is None:
+            L.append(f"| {ch} | not measured | | |")
+            continue
         L.append(f"| {ch} | {_fmt(b, ch)} | {_fmt(a, ch)} | {a / b if b else float('nan'):.3f} |")
     L.append("")
     d = j["diagnosis_before"]
@@ -190,15 +214,18 @@ def markdown(result: dict, figures: dict | None = None, command: str | None = No
         L += ["No spectral peak above the noise floor.", ""]
     L += ["| channel | trend t | step t (at s) | low-frequency excess |", "|---|---|---|---|"]
     for ch in CHANNELS:
+        if ch not in d["trend_t"]:
+            L.append(f"| {ch} | not measured | | |")
+            continue
         L.append(f"| {ch} | {d['trend_t'][ch]:.1f} | {d['step_t'][ch]:.1f} ({d['step_time_s'][ch]:.2f}) | "
                  f"{d['lowfreq_excess'][ch]:.1f} |")
     L.append("")
     if d["friction"]:
         f = d["friction"]
         L += ["Friction signature: relative error of the model's oscillation amplitude "
-              + ", ".join(f"{ch} {f[ch]['amplitude_ratio_error']:+.2f}" for ch in CHANNELS)
+              + ", ".join(f"{ch} {f[ch]['amplitude_ratio_error']:+.2f}" for ch in f)
               + "; correlation with the sign of the rig velocity "
-              + ", ".join(f"{ch} {f[ch]['corr_with_velocity_sign']:+.2f}" for ch in CHANNELS) + ".", ""]
+              + ", ".join(f"{ch} {f[ch]['corr_with_velocity_sign']:+.2f}" for ch in f) + ".", ""]
     if j["screened"]:
         L += ["## Candidates screened (linearised fit on train, criterion change on held-out)", "",
               "| round | candidate | kind | dH |", "|---|---|---|---|"]

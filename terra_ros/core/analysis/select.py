@@ -34,15 +34,17 @@ MIN_GAIN = 0.10
 
 def _best_gain(rms_old: dict, rms_new: dict) -> float:
     """Largest relative reduction of a channel's held-out RMS."""
-    return max(1.0 - rms_new[ch] / rms_old[ch] for ch in CHANNELS if rms_old[ch] > 0)
+    return max(1.0 - rms_new[ch] / rms_old[ch] for ch in rms_old if rms_old[ch] > 0)
 
 
 def _lin(pred, cols, deltas):
-    out = {ch: pred[ch].copy() for ch in CHANNELS}
+    """pred + cols . deltas on the channels the columns hold (the measured ones)."""
+    chs = list(cols[0]) if cols else list(pred)
+    out = {ch: pred[ch].copy() for ch in chs}
     j = 0
     for d in deltas:
         for v in d:
-            for ch in CHANNELS:
+            for ch in chs:
                 out[ch] += v * cols[j][ch]
             j += 1
     return out
@@ -191,6 +193,27 @@ def _solve_plain(ev, pred, cols, mask):
     return d / sc
 
 
+#: what cannot be seen or checked without a channel (CONTRACT "Channels not measured")
+NOT_CHECKED = {
+    "sinkage_m": "the wheel's vertical motion is not seen: the run starts at the declared "
+                 "soil's static sinkage, the soil constants rest on the forces alone, and "
+                 "effects that must show in the sinkage itself (progressive sinkage, guide "
+                 "friction) are not offered",
+    "drawbar_pull_N": "the soil's shear is seen in the torque alone: effects acting only on "
+                      "the drawbar pull cannot be seen",
+    "normal_force_N": "the rig's vertical force is not seen: effects acting only on the normal "
+                      "force cannot be seen",
+    "torque_Nm": "effects acting only on torque cannot be seen",
+}
+
+
+def channels_note(data: RunData, ev) -> dict:
+    """Which channels the analysis used and what it could not estimate or check."""
+    return {"measured": list(data.measured), "not_measured": list(data.not_measured),
+            "not_checked": [f"{ch} not measured: {NOT_CHECKED[ch]}" for ch in data.not_measured],
+            "not_offered": dict(ev.not_offered)}
+
+
 def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effects: int = 3,
             progress=None, polish_iters: int = 2) -> dict:
     """Fit, diagnose, select; returns the report dictionary (see :mod:`.report`)."""
@@ -291,12 +314,12 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         # an effect that acts on one channel directly (guide friction: the wheel's vertical
         # motion) must be material there, not only in what it changes on the way
         direct = getattr(cand, "acts_on", None)
-        if direct is not None and r_old[direct] > 0:
+        if direct is not None and r_old.get(direct, 0) > 0:
             material = material and 1.0 - r_new[direct] / r_old[direct] >= MIN_GAIN
         if H_full > H_cur - DELTA_H or gain < MIN_GAIN or not material:
             say(f"  {cand.name} not confirmed by the whole-simulation refit "
                 f"(dH = {H_full - H_cur:.1f}, best held-out RMS gain {gain:.1%}; new / old: "
-                + ", ".join(f"{ch} {r_new[ch] / r_old[ch]:.3f}" for ch in CHANNELS) + ")")
+                + ", ".join(f"{ch} {r_new[ch] / r_old[ch]:.3f}" for ch in ev.channels) + ")")
             cands = [c for c in cands if c is not screened_cand]
             continue
         chosen.append({"family": cand, "delta_H": H_full - H_cur})
@@ -305,9 +328,11 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         cands = [c for c in cands if c is not screened_cand and getattr(c, "group", c.key) != g]
         say(f"  kept {cand.name}: held-out criterion {H_full - H0:+.1f} vs the declared model "
             f"(held-out RMS new / old: "
-            + ", ".join(f"{ch} {r_new[ch] / r_old[ch]:.3f}" for ch in CHANNELS) + ")")
-    rms_before = ev.rms(pred0, ev.test)
-    rms_after = ev.rms(pred, ev.test)
+            + ", ".join(f"{ch} {r_new[ch] / r_old[ch]:.3f}" for ch in ev.channels) + ")")
+    # a channel not measured has no held-out RMS (None in the JSON)
+    r0, r1 = ev.rms(pred0, ev.test), ev.rms(pred, ev.test)
+    rms_before = {ch: r0.get(ch) for ch in CHANNELS}
+    rms_after = {ch: r1.get(ch) for ch in CHANNELS}
     diag1 = diagnose(data, ev.residuals(pred), ev.used, independence=ev.independence) if chosen else diag0
     if chosen and nuisance is not None:
         diag1.model_form = diagnose(data, ev.raw_residuals(pred), ev.used,
@@ -344,7 +369,7 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         "model_form_nuisance": nuisance,
         "split": {"train_s": [settle_s, ev.split_s], "held_out_s": [ev.split_s, float(ev.t_rel[-1])],
                   "n_eff_held_out": ev.n_eff_test,
-                  "n_eff_held_out_per_channel": {ch: ev.n_eff(ev.test, ch) for ch in CHANNELS},
+                  "n_eff_held_out_per_channel": {ch: ev.n_eff(ev.test, ch) for ch in ev.channels},
                   "independent_fraction": dict(ev.independence)},
         "criterion": {"H_declared": H0, "H_final": H_cur, "threshold": DELTA_H},
         "screened": screened,
@@ -354,4 +379,4 @@ def analyze(data: RunData, settle_s: float = 1.0, holdout: float = 0.4, max_effe
         "wall_s": time.perf_counter() - t_start,
         "_internal": {"ev": ev, "pred_before": pred0, "pred_after": pred, "diag_before": diag0,
                       "diag_after": diag1},
-    }
+    } | ({"channels": channels_note(data, ev)} if data.not_measured else {})

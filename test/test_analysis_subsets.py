@@ -1,0 +1,94 @@
+"""`terra-ros analyze` on bags that do not measure every channel (CONTRACT "Channels not
+measured"): a channel NaN in every message or an absent /wheel/sinkage topic is analysed
+around, the JSON and the report say what could not be checked, and a bag with too little
+left is refused in one line (exit 2).
+
+Real MCAP bags written by terra_ros.core.analysis.effect_bags.make_effect_bag with channels
+left out; truth is what the simulator was given.
+"""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from terra_ros import cli
+from terra_ros.core import bagio
+from terra_ros.core.analysis.effect_bags import make_effect_bag
+from terra_ros.core.samples import CHANNELS
+
+
+def _analyze(capsys, bag, *extra):
+    rc = cli.main(["analyze", str(bag), "--json", "--quiet", *extra])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    return json.loads(cap.out)
+
+
+def _refused(capsys, bag):
+    rc = cli.main(["analyze", str(bag), "--quiet"])
+    cap = capsys.readouterr()
+    err = cap.err.strip()
+    assert rc == 2 and "\n" not in err and "Traceback" not in err, cap.err
+    return err
+
+
+def test_clean_bag_without_torque_runs_and_says_what_it_could_not_check(capsys, tmp_path):
+    bag = tmp_path / "no_torque"
+    make_effect_bag("none", bag, duration_s=10.0, seed=5, not_measured=("torque_Nm",))
+    j = _analyze(capsys, bag, "--report", str(tmp_path / "rep"))
+    assert j["conclusion"] == "no significant unexplained effect"
+    assert j["effects"] == []
+    ch = j["channels"]
+    assert ch["not_measured"] == ["torque_Nm"]
+    assert ch["measured"] == [c for c in CHANNELS if c != "torque_Nm"]
+    assert any(t.startswith("torque_Nm not measured: effects acting only on torque cannot be seen")
+               for t in ch["not_checked"])
+    assert j["rms_before"]["torque_Nm"] is None and j["rms_after"]["torque_Nm"] is None
+    assert all(j["rms_before"][c] > 0 for c in ch["measured"])
+    # nothing of the channel enters the analysis: no diagnosis, no screened RMS, no weight
+    assert "torque_Nm" not in j["diagnosis_before"]["trend_t"]
+    assert "torque_Nm" not in j["split"]["independent_fraction"]
+    assert all("torque_Nm" not in s["rms_held_out_linearised"] for s in j["screened"])
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "| torque_Nm | not measured |" in md
+    assert "effects acting only on torque cannot be seen" in md
+    assert (tmp_path / "rep" / "residuals.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("gone", [("torque_Nm",), ("sinkage_m",)])
+def test_a_soil_step_is_found_without_a_channel(capsys, tmp_path, gone):
+    """A change of soil at 5 s (SoilChange: gamma k'phi x 1.15) with torque NaN, or with
+    no /wheel/sinkage topic: found as a step, near the time it was injected."""
+    bag = tmp_path / "step"
+    truth = make_effect_bag("soil_change", bag, duration_s=15.0, seed=5, not_measured=gone)
+    if gone == ("sinkage_m",):
+        assert bagio.SINKAGE not in {t.name for t in bagio.bag_topics(bag)}
+    j = _analyze(capsys, bag)
+    assert [e["kind"] for e in j["effects"]] == [truth["kind"]] == ["step"], j["conclusion"]
+    assert j["channels"]["not_measured"] == list(gone)
+    start = j["effects"][0]["parameters"]
+    assert set(start) and j["effects"][0]["delta_criterion"] < -10
+    if gone == ("sinkage_m",):
+        # effects that must show in the sinkage itself are not offered (docs/analysis.md)
+        assert all(v == "sinkage_m" for v in j["channels"]["not_offered"].values())
+        assert all(e["name"] not in ("progressive_sinkage", "guide_friction") for e in j["effects"])
+        assert all(s["name"] not in ("progressive_sinkage", "guide_friction") for s in j["screened"])
+
+
+def test_normal_force_alone_is_refused_in_one_line(capsys, tmp_path):
+    bag = tmp_path / "fz_only"
+    make_effect_bag("none", bag, duration_s=3.0, seed=5,
+                    not_measured=("sinkage_m", "drawbar_pull_N", "torque_Nm"))
+    err = _refused(capsys, bag)
+    assert "too little measured" in err
+    assert all(ch in err for ch in ("sinkage_m", "drawbar_pull_N", "torque_Nm")), err
+
+
+def test_a_listed_channel_that_is_nan_is_refused(capsys, tmp_path):
+    """`channels:` lists the torque but it arrives as NaN: a fault, not an absent channel."""
+    bag = tmp_path / "listed"
+    make_effect_bag("none", bag, duration_s=3.0, seed=5, not_measured=("torque_Nm",),
+                    channels=list(CHANNELS))
+    err = _refused(capsys, bag)
+    assert "torque_Nm is listed" in err and "NaN in every message" in err, err
