@@ -92,3 +92,31 @@ def test_a_listed_channel_that_is_nan_is_refused(capsys, tmp_path):
                     channels=list(CHANNELS))
     err = _refused(capsys, bag)
     assert "torque_Nm is listed" in err and "NaN in every message" in err, err
+
+
+def test_measured_channels_of_a_block():
+    """RunData.measured: all four on a full block (the analysis then runs as before), a
+    channel NaN throughout left out, an isolated NaN still refused."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from terra_ros.core.analysis import AnalysisError, RunData
+    from terra_ros.core.analysis.effect_bags import CONFIG_DIR
+    from terra_ros.core.config import contract_config_dict, load_config
+    from terra_ros.core.testbed import simulate
+
+    cfg = load_config(CONFIG_DIR / "smooth_wheel.yaml").with_overrides(duration_s=1.0)
+    blk = simulate(cfg)
+    doc = contract_config_dict(cfg)
+    assert RunData.from_block(blk, doc).measured == CHANNELS
+    nan = blk.t_s * np.nan
+    d = RunData.from_block(replace(blk, normal_force_N=nan), doc)
+    assert d.measured == ("sinkage_m", "drawbar_pull_N", "torque_Nm")
+    assert d.not_measured == ("normal_force_N",)
+    z = blk.sinkage_m.copy()
+    z[100] = np.nan
+    with pytest.raises(AnalysisError, match="sinkage_m holds non-finite values"):
+        RunData.from_block(replace(blk, sinkage_m=z), doc)
+    with pytest.raises(AnalysisError, match="sinkage_m is listed"):
+        RunData.from_block(replace(blk, sinkage_m=nan), {**doc, "channels": list(CHANNELS)})

@@ -116,15 +116,16 @@ class RunData:
             if a is None or (np.shape(a) == (n,) and np.all(np.isnan(a))):
                 if self.listed is not None and ch in self.listed:
                     raise AnalysisError(f"{self.source}: {ch} is listed in /testbed/config "
-                                        "channels: but NaN in every message")
+                                        "channels: but NaN in every message (or no topic)")
                 self.channels[ch] = np.full(n, np.nan)
                 continue
             out.append(ch)
         if not set(out) & set(SOIL_CHANNELS):
-            missing = [ch for ch in SOIL_CHANNELS if ch not in out]
+            missing = [ch for ch in CHANNELS if ch not in out]
             raise AnalysisError(f"{self.source}: too little measured: {', '.join(missing)} "
-                                "not measured; the normal force alone is the rig's load, so "
-                                "neither the soil nor an effect on it can be judged")
+                                f"not measured; one of {', '.join(SOIL_CHANNELS)} is needed (the "
+                                "normal force is the rig's load, which the declared model "
+                                "reproduces whatever the soil)")
         return tuple(out)
 
     @property
