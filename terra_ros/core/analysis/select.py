@@ -199,10 +199,10 @@ NOT_CHECKED = {
                  "soil's static sinkage, the soil constants rest on the forces alone, and "
                  "effects that must show in the sinkage itself (progressive sinkage, guide "
                  "friction) are not offered",
-    "drawbar_pull_N": "the soil's shear is seen in the torque alone: effects acting only on "
-                      "the drawbar pull cannot be seen",
-    "normal_force_N": "the rig's vertical force is not seen: effects acting only on the normal "
-                      "force cannot be seen",
+    "drawbar_pull_N": "effects acting only on the drawbar pull cannot be seen",
+    "normal_force_N": "effects acting only on the normal force cannot be seen, and the "
+                      "friction signature (the sinkage's oscillation against the normal "
+                      "force's) is not computed",
     "torque_Nm": "effects acting only on torque cannot be seen",
 }
 
