@@ -35,7 +35,7 @@ def _refused(capsys, bag):
 
 def test_clean_bag_without_torque_runs_and_says_what_it_could_not_check(capsys, tmp_path):
     bag = tmp_path / "no_torque"
-    make_effect_bag("none", bag, duration_s=10.0, seed=5, not_measured=("torque_Nm",))
+    make_effect_bag("none", bag, duration_s=8.0, seed=5, not_measured=("torque_Nm",))
     j = _analyze(capsys, bag, "--report", str(tmp_path / "rep"))
     assert j["conclusion"] == "no significant unexplained effect"
     assert j["effects"] == []
@@ -56,19 +56,22 @@ def test_clean_bag_without_torque_runs_and_says_what_it_could_not_check(capsys, 
     assert (tmp_path / "rep" / "residuals.png").stat().st_size > 0
 
 
-@pytest.mark.parametrize("gone", [("torque_Nm",), ("sinkage_m",)])
-def test_a_soil_step_is_found_without_a_channel(capsys, tmp_path, gone):
+@pytest.mark.parametrize("gone,duration_s", [(("torque_Nm",), 12.0), (("sinkage_m",), 15.0)])
+def test_a_soil_step_is_found_without_a_channel(capsys, tmp_path, gone, duration_s):
     """A change of soil at 5 s (SoilChange: gamma k'phi x 1.15) with torque NaN, or with
-    no /wheel/sinkage topic: found as a step, near the time it was injected."""
+    no /wheel/sinkage topic (it needs the longer run: 10 s are not enough): found as a
+    step, at the time and of the size injected."""
     bag = tmp_path / "step"
-    truth = make_effect_bag("soil_change", bag, duration_s=15.0, seed=5, not_measured=gone)
+    truth = make_effect_bag("soil_change", bag, duration_s=duration_s, seed=5, not_measured=gone)
     if gone == ("sinkage_m",):
         assert bagio.SINKAGE not in {t.name for t in bagio.bag_topics(bag)}
     j = _analyze(capsys, bag)
     assert [e["kind"] for e in j["effects"]] == [truth["kind"]] == ["step"], j["conclusion"]
     assert j["channels"]["not_measured"] == list(gone)
-    start = j["effects"][0]["parameters"]
-    assert set(start) and j["effects"][0]["delta_criterion"] < -10
+    assert j["effects"][0]["delta_criterion"] < -10
+    got, true = j["effects"][0]["parameters"], truth["parameters"][0]
+    assert abs(got["at_s"] - true["at_s"]) < 0.5, got
+    assert abs(got["ratio"] - true["ratio"]) < 0.05, got
     if gone == ("sinkage_m",):
         # effects that must show in the sinkage itself are not offered (docs/analysis.md)
         assert all(v == "sinkage_m" for v in j["channels"]["not_offered"].values())
