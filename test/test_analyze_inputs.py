@@ -1,5 +1,5 @@
-"""terra-ros analyze on bags that state less than the project's own: a channel not measured
-(topic absent, or NaN throughout), a listed channel that arrives as NaN, a gap in the samples.
+"""terra-ros analyze on bags that state less than the project's own: too little measured, a
+listed channel that arrives as NaN, a gap in the samples, what the bag reader changed.
 
 Each is a real MCAP bag in tmp_path through the real command line; each refusal is one line
 that names the channel or the gap (before: "sinkage_m holds non-finite values" for an absent
@@ -33,20 +33,26 @@ def _refused(capsys, path):
     return err
 
 
-def test_absent_sinkage_topic_is_named_as_not_measured(capsys, tmp_path, run):
+def _force_only(blk):
+    """Drawbar pull and torque NaN throughout (the bags below also drop the sinkage topic):
+    the normal force alone is left, too little to analyse (test_analysis_subsets runs the
+    analysis on bags that lack one channel)."""
+    return replace(blk, drawbar_pull_N=np.full_like(blk.drawbar_pull_N, np.nan),
+                   torque_Nm=np.full_like(blk.torque_Nm, np.nan))
+
+
+def test_too_little_measured_is_one_line_naming_every_missing_channel(capsys, tmp_path, run):
     cfg, blk = run
-    bagio.write_bag(tmp_path / "b", blk, contract_config_dict(cfg), omit_topics=("/wheel/sinkage",))
+    bagio.write_bag(tmp_path / "b", _force_only(blk), contract_config_dict(cfg),
+                    omit_topics=("/wheel/sinkage",))
     err = _refused(capsys, tmp_path / "b")
-    assert "sinkage_m is not measured (its topic absent or NaN in every message)" in err
-    assert "terra-ros estimate works with those present" in err
+    assert "too little measured: drawbar_pull_N, torque_Nm, sinkage_m not measured" in err, err
 
 
-def test_torque_nan_throughout_is_not_measured_unless_listed(capsys, tmp_path, run):
+def test_a_listed_channel_nan_throughout_is_a_fault(capsys, tmp_path, run):
     cfg, blk = run
     blk = replace(blk, torque_Nm=np.full_like(blk.torque_Nm, np.nan))
     doc = contract_config_dict(cfg)
-    bagio.write_bag(tmp_path / "unlisted", blk, doc)
-    assert "torque_Nm is not measured" in _refused(capsys, tmp_path / "unlisted")
     doc["channels"] = ["drawbar_pull_N", "normal_force_N", "torque_Nm", "sinkage_m"]
     bagio.write_bag(tmp_path / "listed", blk, doc)
     err = _refused(capsys, tmp_path / "listed")
@@ -65,13 +71,14 @@ def test_a_gap_is_named_with_its_place_and_length(capsys, tmp_path, run):
 
 def test_what_the_reader_changed_is_said(capsys, tmp_path, run):
     """A declared rate the stamps contradict is replaced by the reader; analyze now says so
-    (before, it replaced it silently).  The bag lacks sinkage, so the run stops right after."""
+    (before, it replaced it silently).  The bag holds the normal force only, so the run stops
+    right after."""
     cfg, blk = run
     doc = contract_config_dict(cfg)
     doc["run"]["sample_rate_Hz"] = 500.0
-    bagio.write_bag(tmp_path / "rate", blk, doc, omit_topics=("/wheel/sinkage",))
+    bagio.write_bag(tmp_path / "rate", _force_only(blk), doc, omit_topics=("/wheel/sinkage",))
     rc = cli.main(["analyze", str(tmp_path / "rate")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and err[-1].startswith("terra-ros: error:") and "not measured" in err[-1]
+    assert rc == 2 and err[-1].startswith("terra-ros: error:") and "too little measured" in err[-1]
     assert any("reader: run.sample_rate_Hz: declared 500 Hz" in ln and "1000 Hz used" in ln
                for ln in err), err
