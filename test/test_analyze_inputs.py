@@ -46,7 +46,7 @@ def test_too_little_measured_is_one_line_naming_every_missing_channel(capsys, tm
     bagio.write_bag(tmp_path / "b", _force_only(blk), contract_config_dict(cfg),
                     omit_topics=("/wheel/sinkage",))
     err = _refused(capsys, tmp_path / "b")
-    assert "too little measured: drawbar_pull_N, torque_Nm, sinkage_m not measured" in err, err
+    assert "too little measured: sinkage_m, drawbar_pull_N, torque_Nm not measured" in err, err
 
 
 def test_a_listed_channel_nan_throughout_is_a_fault(capsys, tmp_path, run):
