@@ -119,7 +119,7 @@ def test_measured_channels_of_a_block():
     assert d.not_measured == ("normal_force_N",)
     z = blk.sinkage_m.copy()
     z[100] = np.nan
-    with pytest.raises(AnalysisError, match="sinkage_m holds non-finite values"):
+    with pytest.raises(AnalysisError, match="sinkage_m holds 1 non-finite values of"):
         RunData.from_block(replace(blk, sinkage_m=z), doc)
     with pytest.raises(AnalysisError, match="sinkage_m is listed"):
         RunData.from_block(replace(blk, sinkage_m=nan), {**doc, "channels": list(CHANNELS)})
