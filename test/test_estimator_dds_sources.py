@@ -38,7 +38,7 @@ def _replay(path, ros_env, tmp_path, name, rate=2.0):
             n = int(m.diagnostics[-1]["values"]["samples_accepted"]) if m.diagnostics else 0
             still = still + 1 if n == last else 0
             last = n
-            if still >= 4:
+            if still >= 8:      # 4 s unchanged: a node starved at load ~10 paused ~2 s
                 break
         assert est.poll() is None
         return m, est
