@@ -247,8 +247,8 @@ class EstimatorNode(Node):
         self.pub_diag = publisher(DiagnosticArray, msgs.DIAGNOSTICS_TOPIC)
         self.topic_names = [sub.topic_name for sub in self.subs]     # resolved: /fl/wheel/wrench
         # one source, one clock: several publishers or two clocks are named, not reset on
-        jump_s = float(getattr(self.params, "reset_jump_s", 1.0))
-        self.input_health = InputHealth(jump_ns=int(jump_s * 1e9), hold_s=self.event_hold)
+        self._jump_ns = int(float(getattr(self.params, "reset_jump_s", 1.0)) * 1e9)
+        self.input_health = InputHealth(jump_ns=self._jump_ns, hold_s=self.event_hold)
         # the input is taken by a thread of its own (see _poll_loop); every callback the
         # executor runs holds the same lock, so the node's state has one writer at a time
         self._lock = threading.RLock()
@@ -398,7 +398,7 @@ class EstimatorNode(Node):
             4, present, wait_ns=int(self.own_wait_s * 1e9),
             reorder_ns=int(self.own_reorder_s * 1e9), max_pending=self.pairer.max_pending,
             max_buffer=self.pairer.max_pending,
-            jump_ns=int(float(getattr(self.params, "reset_jump_s", 1.0)) * 1e9))
+            jump_ns=self._jump_ns)
         held = sorted(self.pairer.pending.items())
         self.pairer.pending.clear()
         for stamp, parts in held:
