@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import model
 from . import steady as st
 from . import steady_pressing as sp
 from . import slip_sinkage as ss
@@ -180,7 +181,7 @@ def _check_buoyancy(trials_csv, trials: st.Trials, cfg) -> None:
     that is in other units than N (or the sinkage in other units than m)."""
     r, b, g = cfg.wheel.radius_m, cfg.wheel.width_m, cfg.soil.gamma_N_per_m3
     z = np.clip(trials.sinkage_m, 0.0, r)
-    seg = r * r * np.arccos(1.0 - z / r) - (r - z) * np.sqrt(np.maximum(2 * r * z - z * z, 0.0))
+    seg = r * r * model.entry_angle(z, r) - (r - z) * np.sqrt(np.maximum(2 * r * z - z * z, 0.0))
     floor = g * b * seg
     bad = trials.normal_force_N < floor
     if bad.any():
@@ -232,6 +233,13 @@ def _check_loads_carried(trials_csv, trials: st.Trials, wheel, pred: dict) -> No
             "(forces not in N, or a soil prior far off?)")
 
 
+def loop_notes(preset) -> list[str]:
+    """What the loop says about its input beyond the figures: what the preset reader changed
+    or ignored, and the grouser note (printed as progress and listed in the JSON's notes)."""
+    return [f"preset: {n}" for n in preset.notes] + (
+        [grouser_note(preset.cfg.wheel)] if preset.cfg.wheel.has_grousers else [])
+
+
 def grouser_note(wheel) -> str:
     """What the steady loop does with a grouser wheel (said on stderr and in the JSON)."""
     return (f"wheel with {wheel.grouser_count} grousers of {wheel.grouser_height_m * 1e3:g} mm: the "
@@ -254,10 +262,8 @@ def run_loop(trials_csv: str | Path, preset_path: str | Path, progress=print,
              f"({', '.join(f'{v} {k}' for k, v in domain.reasons.items()) or 'none'}); "
              f"{len(trials.level_slip)} slip levels")
     _check_buoyancy(trials_csv, trials, cfg)
-    for note in preset.notes:
-        progress(f"preset: {note}")
-    if cfg.wheel.has_grousers:
-        progress(grouser_note(cfg.wheel))
+    for note in loop_notes(preset):
+        progress(note)
     if len(trials.level_slip) < 3:
         raise st.SteadyInputError(f"{trials_csv}: {len(trials.level_slip)} slip level(s) in the "
                                   "domain: leave-one-slip-level-out needs at least 3")
@@ -387,8 +393,7 @@ def summary(res: LoopResult) -> dict:
     chosen = [_name(c) for c in res.heldout_after.chosen]
     out = {
         "data": res.data, "config": res.config,
-        "notes": [f"preset: {n}" for n in res.preset.notes]
-                 + ([grouser_note(res.preset.cfg.wheel)] if res.preset.cfg.wheel.has_grousers else []),
+        "notes": loop_notes(res.preset),
         "domain": {"used": res.domain.used, "out_of_domain": res.domain.out_of_domain,
                    "reasons": res.domain.reasons,
                    "slip_levels": [{"slip": a, "trials": b} for a, b in res.domain.levels]},
